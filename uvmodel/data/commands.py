@@ -46,13 +46,19 @@ def run_grasp_quality(out: Path, per_object: int, seed: int, objects: str | None
 
 
 def run_synth(out: Path, n: int, size: int, seed: int, objects: str | None, image_format: str, console,
-              workers: int = 1):
-    """Write (or resume) a dataset with a progress bar, in ``workers`` processes; returns the ``SynthSummary``."""
+              workers: int = 1, views: int = 1, split: str = "", elevation: float = 0.0):
+    """Write (or resume) a dataset with a progress bar, in ``workers`` processes; returns the ``SynthSummary``.
+
+    views: cameras per grasp; split: "", "train", "val" or "test" (the grasp seed's offset);
+    elevation: radians, the camera pitch range (0 keeps gravity exactly image-down).
+    """
     from rich.progress import Progress
 
+    from uvmodel.data.scene import SceneConfig
     from uvmodel.data.synth import SynthConfig, write_dataset
 
-    config = SynthConfig(n=n, size=size, seed=seed, objects=tuple(_object_ids(objects)), image_format=image_format)
+    config = SynthConfig(n=n, size=size, seed=seed, objects=tuple(_object_ids(objects)), image_format=image_format,
+                         views=views, split=split, scene=SceneConfig(elevation_spread=elevation))
     with Progress(console=console, transient=True) as bar:
         task = bar.add_task("synth", total=n)
         return write_dataset(out, config, progress=lambda label: bar.update(task, advance=1, description=label),

@@ -27,6 +27,7 @@ class SceneConfig:
     fill: tuple[float, float] = (0.55, 0.8)  # share of the image width the hand-object pair spans
     principal_jitter: float = 0.03  # principal point offset, share of the image size
     azimuth_spread: float = 1.7  # radians either side of the hand-side view (both hand and object visible)
+    elevation_spread: float = 0.0  # radians: camera pitch drawn within +- this (gravity then leaves +y by it)
     ambient: tuple[float, float] = (0.25, 0.5)  # Lambert ambient share
     light_tilt: float = 1.0  # radians: light direction within this angle of the camera's axis
     brightness: tuple[float, float] = (0.8, 1.15)  # light intensity multiplier
@@ -93,20 +94,32 @@ def _unit(v: np.ndarray) -> np.ndarray:
 
 
 def sample_camera(rng: np.random.Generator, obj_verts: np.ndarray, hand_verts: np.ndarray, gravity: np.ndarray,
-                  size: int, config: SceneConfig) -> tuple[np.ndarray, np.ndarray]:
+                  size: int, config: SceneConfig, view: tuple[int, int] = (0, 1)) -> tuple[np.ndarray, np.ndarray]:
     """Intrinsics K (3, 3) and the object pose (4, 4) model -> camera, with the camera's +y along ``gravity``
     (object frame), looking horizontally at the pair from the hand's side within ``azimuth_spread``.
 
     obj_verts (V, 3), hand_verts (Vh, 3): metres, object frame.
+    view: (v, K), camera v of K of the same grasp: its azimuth is drawn in the v-th of K equal sectors
+        of the spread, so K views orbit the gravity axis. (0, 1) draws over the whole spread.
+    With ``elevation_spread`` > 0 the camera is pitched about its x axis by a drawn angle: gravity then
+    points image-down within that angle instead of exactly along +y (the labels' ``gravity`` records it).
     """
     y = _unit(np.asarray(gravity, dtype=np.float64))
     toward_hand = hand_verts.mean(axis=0) - obj_verts.mean(axis=0)
     toward_hand -= (toward_hand @ y) * y
     if np.linalg.norm(toward_hand) < 1e-6:
         toward_hand = np.cross(y, [1.0, 0.0, 0.0] if abs(y[0]) < 0.9 else [0.0, 1.0, 0.0])
-    angle = rng.uniform(-config.azimuth_spread, config.azimuth_spread)
+    v, n_views = view
+    if not 0 <= v < n_views:
+        raise ValueError(f"view: expected (v, K) with 0 <= v < K, got {view}")
+    spread = config.azimuth_spread
+    angle = -spread + 2 * spread * ((v + rng.uniform()) / n_views)  # (0, 1): rng.uniform(-spread, spread)
     view_from = Rotation.from_rotvec(angle * y).apply(_unit(toward_hand))  # camera side, unit, perpendicular to y
     z = -view_from
+    if config.elevation_spread > 0:
+        pitch = rng.uniform(-config.elevation_spread, config.elevation_spread)
+        x0 = np.cross(y, z)
+        y, z = Rotation.from_rotvec(pitch * x0).apply([y, z])
     x = np.cross(y, z)
     rot = np.stack([x, y, z])  # rows: camera axes in the object frame
     both = np.vstack([obj_verts, hand_verts])
@@ -144,7 +157,8 @@ def _albedo(mesh: TexturedMesh, frag_uv: torch.Tensor, mask: torch.Tensor, tint:
 
 
 def render_scene(rng: np.random.Generator, obj_verts: np.ndarray, obj_mesh: TexturedMesh, hand_verts: np.ndarray,
-                 hand_mesh: TexturedMesh, gravity: np.ndarray, size: int, config: SceneConfig = SceneConfig()) -> Scene:
+                 hand_mesh: TexturedMesh, gravity: np.ndarray, size: int, config: SceneConfig = SceneConfig(),
+                 view: tuple[int, int] = (0, 1)) -> Scene:
     """Draw a camera, light, skin tone and background, and render the hand holding the object.
 
     Args:
@@ -153,8 +167,9 @@ def render_scene(rng: np.random.Generator, obj_verts: np.ndarray, obj_mesh: Text
         hand_verts: (Vh, 3) metres, object model frame; hand_mesh: the hand's ``textured_mesh``.
         gravity: (3,) direction in the object frame; it becomes the camera's +y (image down).
         size: image side in pixels.
+        view: (v, K), camera v of K of the same grasp (``sample_camera``).
     """
-    K, pose = sample_camera(rng, obj_verts, hand_verts, gravity, size, config)
+    K, pose = sample_camera(rng, obj_verts, hand_verts, gravity, size, config, view)
     tone_at = rng.uniform(0, len(_SKIN_TONES) - 1)
     lo = int(np.floor(tone_at))
     skin = _SKIN_TONES[lo] + (tone_at - lo) * (_SKIN_TONES[min(lo + 1, len(_SKIN_TONES) - 1)] - _SKIN_TONES[lo])

@@ -30,20 +30,20 @@ def _label(out: Path, sid: str) -> dict[str, np.ndarray]:
 
 def write_index(out: Path, plan: list[tuple[str, int]], config) -> dict[str, int]:
     """Write index.json; returns the number of samples per object."""
-    from uvmodel.data.synth import _atomic_write, sample_id
+    from uvmodel.data.synth_samples import atomic_write, sample_id
 
     records = [{"id": sample_id(i), "object_id": oid, "grasp": k,
                 "image": f"images/{sample_id(i)}.{config.image_format}", "mask": f"masks/{sample_id(i)}.png",
                 "labels": f"labels/{sample_id(i)}.npz"} for i, (oid, k) in enumerate(plan)]
     text = json.dumps({"n": len(records), "size": config.size, "seed": config.seed, "samples": records}, indent=1)
-    _atomic_write(out / "index.json", lambda p: p.write_text(text + "\n"))
+    atomic_write(out / "index.json", lambda p: p.write_text(text + "\n"))
     return dict(sorted(Counter(oid for oid, _ in plan).items()))
 
 
 def write_gt(out: Path, plan: list[tuple[str, int]]) -> Path:
     """Write gt.npz (schema v1, openhand-right, camera frame) from the labels files."""
     from graspeval.io.schema import write_hand_set
-    from uvmodel.data.synth import HAND_MODEL, sample_id
+    from uvmodel.data.synth_samples import HAND_MODEL, sample_id
 
     ids = [sample_id(i) for i in range(len(plan))]
     labels = [_label(out, sid) for sid in ids]
@@ -64,9 +64,26 @@ def _grasp_rows(out: Path, counts: dict[str, int]) -> list[str]:
     return rows
 
 
+def _views_lines(config) -> list[str]:
+    """Card lines for the options added after the demo split (none at their defaults, so its card keeps its bytes)."""
+    from uvmodel.data.synth_samples import grasp_seed
+
+    lines = []
+    if config.views > 1:
+        lines.append(f"- Views: {config.views} cameras per grasp (samples {config.views} g .. {config.views} g + "
+                     f"{config.views - 1} show grasp g), azimuths stratified over the spread so they orbit the gravity axis.")
+    if config.scene.elevation_spread > 0:
+        lines.append(f"- Elevation: camera pitch within +-{config.scene.elevation_spread:.2f} rad, so gravity points "
+                     "image-down within that angle (each label's `gravity` is exact).")
+    if config.split:
+        lines.append(f"- Split `{config.split}`: grasps synthesised with seed {grasp_seed(config)} (seed + the split's "
+                     "offset), so no grasp is shared with the other splits or the demo split.")
+    return lines
+
+
 def write_card(out: Path, config, counts: dict[str, int]) -> Path:
     """Write card.md: provenance, layout, parameter ranges, counts per object, seed."""
-    from uvmodel.data.synth import _atomic_write
+    from uvmodel.data.synth_samples import atomic_write
 
     g, s = config.grasp, config.scene
     lines = [
@@ -86,6 +103,7 @@ def write_card(out: Path, config, counts: dict[str, int]) -> Path:
         f"- Camera: +y (image down) along gravity, drawn within {g.gravity_cone:.2f} rad of \"into the palm\"; "
         f"looking horizontally at the pair from the hand's side (azimuth within +-{s.azimuth_spread:.2f} rad); "
         f"focal length {s.focal_ratio[0]}-{s.focal_ratio[1]} x size; the pair spans {s.fill[0]}-{s.fill[1]} of the image.",
+        *_views_lines(config),
         f"- Appearance: object texture (or its catalogue colour) tinted 0.9-1.1; skin texture times a skin tone "
         f"between light and dark; one directional light within {s.light_tilt} rad of the camera axis, ambient "
         f"{s.ambient[0]}-{s.ambient[1]}, intensity {s.brightness[0]}-{s.brightness[1]}; background a random "
@@ -97,7 +115,7 @@ def write_card(out: Path, config, counts: dict[str, int]) -> Path:
         *_grasp_rows(out, counts), "",
     ]
     path = out / "card.md"
-    _atomic_write(path, lambda p: p.write_text("\n".join(lines)))
+    atomic_write(path, lambda p: p.write_text("\n".join(lines)))
     return path
 
 

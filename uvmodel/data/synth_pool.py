@@ -20,12 +20,12 @@ def _worker_main(conn, out: Path, config, need: dict[str, int]) -> None:
     """A worker: initialise once, then run the tasks it receives until told to stop (None) or the parent goes."""
     import torch
 
-    from uvmodel.data.synth import _assets
+    from uvmodel.data.synth_samples import load_assets
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle: it stops the workers
-    signal.signal(signal.SIGTERM, lambda *_: sys.exit(1))  # unwinds, so _atomic_write removes its temp file
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(1))  # unwinds, so atomic_write removes its temp file
     torch.set_num_threads(1)  # the bytes depend on torch's thread count: 1 everywhere (see write_dataset)
-    assets = _assets()
+    assets = load_assets()
     banks: dict[str, dict] = {}
     while True:
         try:
@@ -42,13 +42,13 @@ def _worker_main(conn, out: Path, config, need: dict[str, int]) -> None:
 
 def _run(task: tuple, out: Path, config, need: dict[str, int], assets, banks: dict) -> Exception | None:
     """Run one task; returns None, or the exception it raised (picklable, with the worker's traceback)."""
-    from uvmodel.data.synth import _grasp_bank, _make_sample
+    from uvmodel.data.synth_samples import grasp_bank, make_sample
 
     try:
         if task[0] == "bank":
-            _grasp_bank(out, task[1], need[task[1]], config, assets)
+            grasp_bank(out, task[1], need[task[1]], config, assets)
         else:
-            _make_sample(out, task[1], task[2], task[3], config, assets, banks, need)
+            make_sample(out, task[1], task[2], task[3], config, assets, banks, need)
         return None
     except Exception as exc:  # noqa: BLE001 - re-raised in the parent
         text = traceback.format_exc()
