@@ -15,12 +15,13 @@ from uvmodel.uv.augment import AugmentConfig, View, colour_jitter, crop_view, dr
 from uvmodel.uv.camera import UVDConfig
 from uvmodel.uv.maps import TextureConfig, contact_map, coordinate_map, texture_map
 
-__all__ = ["SAMPLE_KEYS", "DataConfig", "HandObjectDataset", "RawSample", "SampleReader", "SynthReader",
+__all__ = ["SAMPLE_KEYS", "DataConfig", "HandObjectDataset", "RawSample", "SampleReader", "SynthReader", "library_mesh",
            "write_sample_sheet"]
 
 # Keys of a dataset item (see ``HandObjectDataset.__getitem__`` for shapes and units).
 SAMPLE_KEYS = ("sample_id", "index", "image", "hand_mask", "object_mask", "P", "M", "M_con", "texture",
-               "texture_visible", "verts", "joints", "contact", "K", "root_depth", "object_id", "object_pose")
+               "texture_visible", "verts", "joints", "contact", "K", "root_depth", "object_id", "object_pose",
+               "object_centre")
 _WRIST = 0  # joint order: wrist first (ARCHITECTURE.md)
 _ERR_SHAPE = "{sample}: {key}: expected shape {expected}, got {actual}"
 
@@ -36,6 +37,9 @@ class DataConfig:
     augment: None (evaluation: deterministic crop, no rotation, no colour change) or the random changes.
     seed: base of every sample's generators, ``(seed, epoch, index)``.
     occlude_with_object: the object mesh hides texels of the texture target (needs the reader's meshes).
+    texture_target: compute ``texture`` / ``texture_visible`` (the texture map of the image); training
+        does not need them (L_texture is self-supervised), so it switches them off: the item then has
+        neither key.
     """
 
     image_size: int = 256
@@ -44,6 +48,7 @@ class DataConfig:
     augment: AugmentConfig | None = None
     seed: int = 0
     occlude_with_object: bool = True
+    texture_target: bool = True
     uvd: UVDConfig = field(default_factory=UVDConfig)
     texture: TextureConfig = field(default_factory=TextureConfig)
 
@@ -129,11 +134,11 @@ class SynthReader:
                              str(lab["object_id"]), lab["object_pose"], lab["contact"].astype(bool))
 
     def object_mesh(self, object_id: str) -> tuple[np.ndarray, np.ndarray] | None:
-        return _library_mesh(None if self._objects is None else str(self._objects), object_id)
+        return library_mesh(None if self._objects is None else str(self._objects), object_id)
 
 
 @functools.lru_cache(maxsize=64)
-def _library_mesh(objects: str | None, object_id: str) -> tuple[np.ndarray, np.ndarray] | None:
+def library_mesh(objects: str | None, object_id: str) -> tuple[np.ndarray, np.ndarray] | None:
     from graspeval.assets.objects import UnknownObjectError
 
     try:
@@ -206,7 +211,8 @@ class HandObjectDataset(torch.utils.data.Dataset):
         texture (3, R, R) image colours of the visible texels, 0 elsewhere; texture_visible (1, R, R);
         verts (V, 3), joints (21, 3) metres, camera frame of the crop; contact (V,) bool; K (3, 3)
         pixels of the crop; root_depth () metres (wrist z, what T^-1 needs); object_id str;
-        object_pose (4, 4) object model -> crop camera.
+        object_pose (4, 4) object model -> crop camera; object_centre (3,) metres, crop camera, the
+        mean of the object's mesh vertices (the pose's translation when the reader has no mesh).
         """
         if not 0 <= index < len(self):
             raise IndexError(f"index {index} out of range for {len(self)} samples")
@@ -231,8 +237,15 @@ class HandObjectDataset(torch.utils.data.Dataset):
                "contact": torch.as_tensor(raw.contact, dtype=torch.bool),
                "K": torch.as_tensor(view.K, dtype=torch.float32),
                "root_depth": torch.tensor(joints[_WRIST, 2], dtype=torch.float32),
-               "object_id": raw.object_id, "object_pose": torch.as_tensor(pose, dtype=torch.float32)}
+               "object_id": raw.object_id, "object_pose": torch.as_tensor(pose, dtype=torch.float32),
+               "object_centre": torch.as_tensor(self._object_centre(raw.object_id, pose), dtype=torch.float32)}
         return out
+
+    def _object_centre(self, object_id: str, pose: np.ndarray) -> np.ndarray:
+        """(3,) metres, camera frame: the posed mean of the object's mesh vertices."""
+        mesh = self.reader.object_mesh(object_id)
+        centre = np.zeros(3) if mesh is None else np.asarray(mesh[0], np.float64).mean(axis=0)
+        return pose[:3, :3] @ centre + pose[:3, 3]
 
     def _uv_targets(self, image, verts, joints, raw, pose, view) -> dict[str, torch.Tensor]:
         """P, M, M_con and the visible texture, computed in float64 from the crop camera."""
@@ -243,14 +256,16 @@ class HandObjectDataset(torch.utils.data.Dataset):
         root = torch.tensor([joints[_WRIST, 2]], dtype=torch.float64)
         P = coordinate_map(mapper, v, K, size, root, cfg.uvd)
         m_con = contact_map(mapper, torch.as_tensor(raw.contact, dtype=torch.bool)[None])
+        maps = {"P": P[0].float(), "M": mapper.mask[None].float(), "M_con": m_con.float()}
+        if not cfg.texture_target:
+            return maps
         occluders = None
         mesh = self.reader.object_mesh(raw.object_id) if cfg.occlude_with_object else None
         if mesh is not None:
             ov = np.asarray(mesh[0], np.float64) @ pose[:3, :3].T + pose[:3, 3]
             occluders = (torch.as_tensor(ov)[None], torch.as_tensor(np.asarray(mesh[1], np.int64)))
         tex = texture_map(mapper, image[None].double(), v, K, occluders, cfg.texture)
-        return {"P": P[0].float(), "M": mapper.mask[None].float(), "M_con": m_con.float(),
-                "texture": tex.texture[0].float(), "texture_visible": tex.visible.float()}
+        return {**maps, "texture": tex.texture[0].float(), "texture_visible": tex.visible.float()}
 
 
 
