@@ -2,18 +2,12 @@
 
 from __future__ import annotations
 
-import codecs
-import io
-import pickle
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-try:  # numpy >= 2
-    from numpy._core.multiarray import _reconstruct, scalar
-except ImportError:  # pragma: no cover - numpy 1.x
-    from numpy.core.multiarray import _reconstruct, scalar
+from graspeval.io.safe_pickle import RestrictedUnpickler, read_pickle_dict
 
 __all__ = [
     "MANO_TIP_VERTEX_IDS",
@@ -46,139 +40,14 @@ _NOT_SHIPPED = (
 )
 
 
-class _ChumpyStandIn:
-    """Captures the pickled state of a chumpy object; only its array ('x') is ever used."""
-
-    def __init__(self, *args: Any, **kwargs: Any) -> None:
-        self.state: Any = None
-
-    def __setstate__(self, state: Any) -> None:
-        self.state = state
-
-    def to_numpy(self) -> np.ndarray:
-        state = self.state
-        if isinstance(state, tuple) and state and isinstance(state[0], dict):
-            state = state[0]  # (dict state, slot state)
-        if isinstance(state, dict) and "x" in state:
-            return np.asarray(_convert(state["x"]))
-        keys = sorted(state) if isinstance(state, dict) else type(state).__name__
-        raise pickle.UnpicklingError(
-            f"chumpy object without an array under 'x' (state keys: {keys}); cannot convert it"
-        )
-
-
-class _SparseStandIn:
-    """Captures the pickled state of a scipy.sparse CSC or CSR matrix and densifies it with numpy."""
-
-    column_major = True
-
-    def __init__(self, *args: Any, **kwargs: Any) -> None:
-        self.state: dict = {}
-
-    def __setstate__(self, state: Any) -> None:
-        if not isinstance(state, dict):
-            raise pickle.UnpicklingError(f"sparse matrix state: expected a dict, got {type(state).__name__}")
-        self.state = state
-
-    def to_numpy(self) -> np.ndarray:
-        try:
-            data = np.asarray(self.state["data"])
-            indices = np.asarray(self.state["indices"], dtype=np.int64)
-            indptr = np.asarray(self.state["indptr"], dtype=np.int64)
-            shape = tuple(int(s) for s in self.state.get("_shape", self.state.get("shape")))
-        except (KeyError, TypeError) as exc:
-            raise pickle.UnpicklingError(f"sparse matrix state lacks {exc}") from None
-        major = shape[1] if self.column_major else shape[0]
-        if len(indptr) != major + 1:
-            raise pickle.UnpicklingError(
-                f"sparse matrix indptr: expected length {major + 1}, got {len(indptr)}"
-            )
-        dense = np.zeros(shape, dtype=data.dtype)
-        counts = np.diff(indptr)
-        outer = np.repeat(np.arange(major), counts)
-        rows, cols = (indices, outer) if self.column_major else (outer, indices)
-        np.add.at(dense, (rows, cols), data)
-        return dense
-
-
-class _CsrStandIn(_SparseStandIn):
-    column_major = False
-
-
-def _safe_encode(obj: str, encoding: str = "utf-8", errors: str = "strict") -> bytes:
-    """``_codecs.encode`` as protocol-2 pickles use it for bytes, limited to the latin-1 codec."""
-    if codecs.lookup(encoding).name != "iso8859-1":
-        raise pickle.UnpicklingError(f"forbidden codec in pickle: {encoding!r}")
-    return codecs.encode(obj, "latin-1", errors)
-
-
-_STAND_INS = (_ChumpyStandIn, _SparseStandIn, _CsrStandIn)
-
-
-def _safe_reconstructor(cls: type, base: type, state: Any) -> Any:
-    """``copyreg._reconstructor`` (protocol 0/1 objects) for the stand-ins only."""
-    if cls not in _STAND_INS or base is not object:
-        raise pickle.UnpicklingError(f"forbidden reconstruction of {cls!r} from {base!r}")
-    return cls()
-
-
-_ALLOWED = {
-    ("numpy.core.multiarray", "_reconstruct"): _reconstruct,
-    ("numpy._core.multiarray", "_reconstruct"): _reconstruct,
-    ("numpy.core.multiarray", "scalar"): scalar,
-    ("numpy._core.multiarray", "scalar"): scalar,
-    ("numpy", "ndarray"): np.ndarray,
-    ("numpy", "dtype"): np.dtype,
-    ("_codecs", "encode"): _safe_encode,
-    ("copyreg", "_reconstructor"): _safe_reconstructor,
-    ("copy_reg", "_reconstructor"): _safe_reconstructor,
-    ("builtins", "object"): object,
-    ("__builtin__", "object"): object,
-    ("builtins", "set"): set,
-    ("__builtin__", "set"): set,
-    ("builtins", "frozenset"): frozenset,
-    ("__builtin__", "frozenset"): frozenset,
-}
-_SPARSE_NAMES = {"csc_matrix": _SparseStandIn, "csc_array": _SparseStandIn,
-                 "csr_matrix": _CsrStandIn, "csr_array": _CsrStandIn}
-
-
-class ManoUnpickler(pickle.Unpickler):
-    """Unpickler that builds numpy arrays and plain types only.
-
-    chumpy objects become ``_ChumpyStandIn`` and scipy CSC/CSR matrices ``_SparseStandIn``, neither
-    of which runs code; chumpy and scipy are never imported. Any other global raises
-    ``pickle.UnpicklingError`` naming it, before anything from it is called.
-    """
-
-    def __init__(self, file: io.BufferedIOBase) -> None:
-        super().__init__(file, encoding="latin1")
-
-    def find_class(self, module: str, name: str) -> Any:
-        if (module, name) in _ALLOWED:
-            return _ALLOWED[(module, name)]
-        if module == "chumpy" or module.startswith("chumpy."):
-            return _ChumpyStandIn
-        if module.startswith("scipy.sparse") and name in _SPARSE_NAMES:
-            return _SPARSE_NAMES[name]
-        raise pickle.UnpicklingError(f"forbidden global in pickle: {module}.{name}")
-
-
-def _convert(obj: Any) -> Any:
-    """Replace stand-ins by numpy arrays, recursively through dicts, lists and tuples."""
-    if isinstance(obj, _STAND_INS):
-        return obj.to_numpy()
-    if isinstance(obj, dict):
-        return {key: _convert(value) for key, value in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return type(obj)(_convert(value) for value in obj)
-    if isinstance(obj, np.ndarray) and obj.dtype == object:
-        raise pickle.UnpicklingError("object arrays are not accepted in a MANO pickle")
-    return obj
+# The restricted unpickler lives in graspeval.io.safe_pickle (HO3D's annotation pickles use it too).
+ManoUnpickler = RestrictedUnpickler
 
 
 def read_mano_pickle(path: str | Path) -> dict[str, Any]:
     """Read a MANO pickle (latin1 Python-2 format) into a dict of numpy arrays and plain values.
+
+    chumpy and scipy are never imported and no code from the file runs (see ``RestrictedUnpickler``).
 
     Args:
         path: a ``MANO_RIGHT.pkl`` / ``MANO_LEFT.pkl`` file.
@@ -190,18 +59,7 @@ def read_mano_pickle(path: str | Path) -> dict[str, Any]:
         pickle.UnpicklingError: the file names a global outside the allowed numpy/chumpy/scipy set,
             or its top level is not a dict.
     """
-    path = Path(path)
-    with path.open("rb") as handle:
-        raw = ManoUnpickler(handle).load()
-    if not isinstance(raw, dict):
-        raise pickle.UnpicklingError(f"{path}: expected a dict at the top level, got {type(raw).__name__}")
-    out = {}
-    for key, value in raw.items():
-        try:
-            out[key] = _convert(value)
-        except pickle.UnpicklingError as exc:
-            raise pickle.UnpicklingError(f"{path}: {key}: {exc}") from None
-    return out
+    return read_pickle_dict(path)
 
 
 def find_mano_file(mano_dir: str | Path | None, side: str) -> Path:
