@@ -14,7 +14,9 @@ __all__ = [
     "MAX_ABS_COORD_M",
     "Problem",
     "SchemaError",
+    "FILE_KINDS",
     "HandSet",
+    "file_kind",
     "read_hand_set",
     "validate_arrays",
     "write_hand_set",
@@ -29,6 +31,22 @@ ROTATION_TOL = 1e-3
 REQUIRED_KEYS = ("sample_id", "hand_verts", "hand_model", "object_id", "object_pose")
 OPTIONAL_KEYS = ("hand_joints", "hand_faces", "contact")
 KNOWN_KEYS = REQUIRED_KEYS + OPTIONAL_KEYS
+# Besides full files, two reduced kinds (still schema v1; the kind follows from the keys):
+# "hand-only" omits object_id and object_pose (FreiHAND has no object): accuracy only, no contact,
+# penetration or SD; "joints-only" has hand_joints and no hand_verts (HO3D or DexYCB ground truth
+# without the user's MANO): MPJPE, PCK and AUC only. Its object keys and hand_model are optional.
+FILE_KINDS = ("full", "hand-only", "joints-only")
+OBJECT_KEYS = ("object_id", "object_pose")
+_KIND_REQUIRED = {"hand-only": ("sample_id", "hand_verts", "hand_model"), "joints-only": ("sample_id", "hand_joints")}
+
+
+def file_kind(arrays: Mapping[str, np.ndarray]) -> str:
+    """``full``, ``hand-only`` or ``joints-only`` (``FILE_KINDS``) from the keys a file holds."""
+    if "hand_verts" not in arrays and "hand_joints" in arrays:
+        return "joints-only"
+    if "hand_verts" in arrays and not any(k in arrays for k in OBJECT_KEYS):
+        return "hand-only"
+    return "full"
 
 
 @dataclass(frozen=True)
@@ -61,10 +79,11 @@ class HandSet:
     Attributes:
         path: the file it was read from.
         sample_id: (N,) str, unique.
-        hand_verts: (N, V, 3) float32, metres, camera frame.
-        hand_model: topology name (``openhand-right``, ``mano-right``, ...) or ``custom``.
-        object_id: (N,) str.
-        object_pose: (N, 4, 4) float32, object model frame -> camera frame, metres.
+        hand_verts: (N, V, 3) float32, metres, camera frame; None in a joints-only file.
+        hand_model: topology name (``openhand-right``, ``mano-right``, ...) or ``custom``; may be
+            None in a joints-only file.
+        object_id: (N,) str; None in a hand-only file (and optional in a joints-only one).
+        object_pose: (N, 4, 4) float32, object model frame -> camera frame, metres; None with object_id.
         hand_joints: (N, 21, 3) float32, metres, FreiHAND order, or None.
         hand_faces: (F, 3) int32 for a ``custom`` topology, else None.
         contact: (N, V) bool per-vertex contact, or None.
@@ -73,10 +92,10 @@ class HandSet:
 
     path: str
     sample_id: np.ndarray
-    hand_verts: np.ndarray
-    hand_model: str
-    object_id: np.ndarray
-    object_pose: np.ndarray
+    hand_verts: np.ndarray | None
+    hand_model: str | None
+    object_id: np.ndarray | None
+    object_pose: np.ndarray | None
     hand_joints: np.ndarray | None = None
     hand_faces: np.ndarray | None = None
     contact: np.ndarray | None = None
@@ -84,6 +103,13 @@ class HandSet:
 
     def __len__(self) -> int:
         return int(self.sample_id.shape[0])
+
+    @property
+    def kind(self) -> str:
+        """``full``, ``hand-only`` (no object) or ``joints-only`` (no vertices); see ``FILE_KINDS``."""
+        if self.hand_verts is None:
+            return "joints-only"
+        return "hand-only" if self.object_id is None else "full"
 
     def index_of(self) -> dict[str, int]:
         """sample_id -> row index."""
@@ -118,6 +144,9 @@ def _load_npz(path: Path) -> dict[str, np.ndarray]:
 def _check_file_level(arrays: Mapping[str, np.ndarray], path: str, n_verts: int | None) -> list[Problem]:
     """Problems that make the whole file unusable: missing keys, shapes, dtypes."""
     p: list[Problem] = []
+    kind = file_kind(arrays)
+    if kind != "full":
+        return _check_reduced(arrays, path, n_verts, kind)
     for key in REQUIRED_KEYS:
         if key not in arrays:
             p.append(Problem(path, key, "missing (required keys: " + ", ".join(REQUIRED_KEYS) + ")"))
@@ -155,7 +184,49 @@ def _check_file_level(arrays: Mapping[str, np.ndarray], path: str, n_verts: int 
     return p
 
 
+def _check_reduced(arrays: Mapping[str, np.ndarray], path: str, n_verts: int | None, kind: str) -> list[Problem]:
+    """File-level problems of a hand-only or joints-only file (see ``FILE_KINDS``)."""
+    p = [Problem(path, key, f"missing (required keys of a {kind} file: " + ", ".join(_KIND_REQUIRED[kind]) + ")")
+         for key in _KIND_REQUIRED[kind] if key not in arrays]
+    if kind == "joints-only" and (("object_id" in arrays) != ("object_pose" in arrays)):
+        missing = "object_pose" if "object_id" in arrays else "object_id"
+        p.append(Problem(path, missing, "missing: object_id and object_pose come together"))
+    if p:
+        return p
+    sid = arrays["sample_id"]
+    if sid.ndim != 1 or sid.dtype.kind not in "US":
+        return [Problem(path, "sample_id", f"expected (N,) str, got {_describe(sid)}")]
+    n = sid.shape[0]
+    if n == 0:
+        return [Problem(path, "sample_id", "expected at least one sample, got 0")]
+    hv = arrays.get("hand_verts")
+    expect = {"hand_joints": ((n, 21, 3), "f", f"({n}, 21, 3) float"),
+              "object_id": ((n,), "US", f"({n},) str"), "object_pose": ((n, 4, 4), "f", f"({n}, 4, 4) float")}
+    if hv is not None:
+        if hv.ndim != 3 or hv.shape[0] != n or hv.shape[2] != 3 or hv.dtype.kind != "f":
+            p.append(Problem(path, "hand_verts", f"expected ({n}, V, 3) float, got {_describe(hv)}"))
+        elif n_verts is not None and hv.shape[1] != n_verts:
+            p.append(Problem(path, "hand_verts", f"hand_model {str(arrays['hand_model'])!r} has {n_verts} "
+                                                 f"vertices, got {hv.shape[1]}"))
+        elif "contact" in arrays:
+            expect["contact"] = ((n, hv.shape[1]), "b", f"({n}, {hv.shape[1]}) bool")
+    elif "contact" in arrays:
+        p.append(Problem(path, "contact", "per-vertex contact needs hand_verts (a joints-only file has none)"))
+    hm = arrays.get("hand_model")
+    if hm is not None and (hm.shape != () or hm.dtype.kind not in "US"):
+        p.append(Problem(path, "hand_model", f"expected a () str, got {_describe(hm)}"))
+    for key, (shape, kinds, text) in expect.items():
+        a = arrays.get(key)
+        if a is not None and (a.shape != shape or a.dtype.kind not in kinds):
+            p.append(Problem(path, key, f"expected {text}, got {_describe(a)}"))
+    for key in sorted(set(arrays) - set(KNOWN_KEYS)):
+        p.append(Problem(path, key, "unknown key (known: " + ", ".join(KNOWN_KEYS) + ")"))
+    return p
+
+
 def _check_faces(arrays: Mapping[str, np.ndarray], path: str) -> list[Problem]:
+    if "hand_model" not in arrays or "hand_verts" not in arrays:
+        return []  # a joints-only file has no mesh
     model = str(arrays["hand_model"])
     faces = arrays.get("hand_faces")
     if model != "custom":
@@ -207,13 +278,13 @@ def _check_samples(arrays: Mapping[str, np.ndarray], path: str,
             p.append(Problem(path, key,
                              f"coordinate of {big[i]:.4g} beyond {MAX_ABS_COORD_M:g} m: "
                              "values look like millimetres; schema v1 is in metres", ids[i]))
-    poses = arrays["object_pose"]
+    poses = arrays.get("object_pose", np.zeros((0, 4, 4)))
     for i in range(poses.shape[0]):
         if np.isfinite(poses[i]).all():
             msg = _check_pose(poses[i])
             if msg:
                 p.append(Problem(path, "object_pose", msg, ids[i]))
-    if is_known_object is not None:
+    if is_known_object is not None and "object_id" in arrays:
         for i, oid in enumerate(str(o) for o in arrays["object_id"]):
             if not is_known_object(oid):
                 p.append(Problem(path, "object_id", f"unknown object {oid!r} (see `graspeval objects`)", ids[i]))
@@ -275,10 +346,10 @@ def read_hand_set(path: str | Path, *, skip_invalid: bool = False,
     return HandSet(
         path=str(path),
         sample_id=ids[keep],
-        hand_verts=rows("hand_verts").astype(np.float32),
-        hand_model=str(arrays["hand_model"]),
-        object_id=arrays["object_id"][keep].astype(str),
-        object_pose=rows("object_pose").astype(np.float32),
+        hand_verts=None if "hand_verts" not in arrays else rows("hand_verts").astype(np.float32),
+        hand_model=None if "hand_model" not in arrays else str(arrays["hand_model"]),
+        object_id=None if "object_id" not in arrays else arrays["object_id"][keep].astype(str),
+        object_pose=None if "object_pose" not in arrays else rows("object_pose").astype(np.float32),
         hand_joints=None if "hand_joints" not in arrays else rows("hand_joints").astype(np.float32),
         hand_faces=None if "hand_faces" not in arrays else arrays["hand_faces"].astype(np.int32),
         contact=None if "contact" not in arrays else rows("contact").astype(bool),
@@ -286,22 +357,27 @@ def read_hand_set(path: str | Path, *, skip_invalid: bool = False,
     )
 
 
-def write_hand_set(path: str | Path, *, sample_id: Iterable[str], hand_verts: np.ndarray,
-                   hand_model: str, object_id: Iterable[str], object_pose: np.ndarray,
+def write_hand_set(path: str | Path, *, sample_id: Iterable[str], hand_verts: np.ndarray | None = None,
+                   hand_model: str | None = None, object_id: Iterable[str] | None = None,
+                   object_pose: np.ndarray | None = None,
                    hand_joints: np.ndarray | None = None, hand_faces: np.ndarray | None = None,
                    contact: np.ndarray | None = None) -> Path:
     """Write a schema v1 file (compressed .npz) after validating it; returns the path.
 
-    Arrays as in ``HandSet``: hand_verts (N, V, 3) metres, object_pose (N, 4, 4), etc.
+    Arrays as in ``HandSet``: hand_verts (N, V, 3) metres, object_pose (N, 4, 4), etc. Leave out
+    object_id and object_pose for a hand-only file, hand_verts (with hand_joints given) for a
+    joints-only one.
     """
     path = Path(path)
-    arrays: dict[str, np.ndarray] = {
-        "sample_id": np.asarray(list(sample_id), dtype=str),
-        "hand_verts": np.asarray(hand_verts, dtype=np.float32),
-        "hand_model": np.asarray(hand_model, dtype=str),
-        "object_id": np.asarray(list(object_id), dtype=str),
-        "object_pose": np.asarray(object_pose, dtype=np.float32),
-    }
+    arrays: dict[str, np.ndarray] = {"sample_id": np.asarray(list(sample_id), dtype=str)}
+    if hand_verts is not None:
+        arrays["hand_verts"] = np.asarray(hand_verts, dtype=np.float32)
+    if hand_model is not None:
+        arrays["hand_model"] = np.asarray(hand_model, dtype=str)
+    if object_id is not None:
+        arrays["object_id"] = np.asarray(list(object_id), dtype=str)
+    if object_pose is not None:
+        arrays["object_pose"] = np.asarray(object_pose, dtype=np.float32)
     if hand_joints is not None:
         arrays["hand_joints"] = np.asarray(hand_joints, dtype=np.float32)
     if hand_faces is not None:
