@@ -190,6 +190,11 @@ def compare_cmd(runs: list[Path] = typer.Argument(..., help="Run folders (from `
         raise typer.Exit(1)
 
 
+from graspeval.cli_datasets import register as _register_dataset_commands  # noqa: E402
+
+_register_dataset_commands(app, _fail, console)
+
+
 def main() -> None:
     """Console-script entry point."""
     app()

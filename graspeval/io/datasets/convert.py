@@ -1,0 +1,196 @@
+"""``graspeval import`` / ``export``: dataset splits and leaderboard submissions to and from schema v1 files."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from graspeval.io.datasets.common import DatasetError, DatasetSplit
+
+__all__ = ["DATASETS", "EXPORT_FORMATS", "SUBMISSION_FORMATS", "export_submission", "import_dataset",
+           "import_submission", "provenance_path", "read_dataset"]
+
+DATASETS = ("freihand", "ho3d", "dexycb")
+SUBMISSION_FORMATS = ("freihand-pred", "ho3d-pred")
+EXPORT_FORMATS = ("freihand", "ho3d")
+PROVENANCE_SCHEMA = "graspeval.import/1"
+N_MANO_VERTS = 778
+ERR_HO3D_EVALUATION = ("HO3D's evaluation split has no hand annotation beyond the root joint (its ground truth "
+                       "is held by the CodaLab server): predict on it, then `graspeval export ho3d PRED.npz --out "
+                       "pred.json --order {root}/evaluation.txt` and submit pred.json")
+
+
+def read_dataset(name: str, root: str | Path, split: str, mano_dir: str | Path | None = None,
+                 side: str | None = None) -> DatasetSplit:
+    """One split of ``name`` (``DATASETS``) in graspeval's frames; ``side`` is DexYCB's only."""
+    if name not in DATASETS:
+        raise DatasetError(f"dataset: expected one of {list(DATASETS)}, got {name!r}")
+    if not Path(root).is_dir():
+        raise DatasetError(f"{root}: not a folder (the {name} root)")
+    if side is not None and name != "dexycb":
+        raise DatasetError(f"--side: only DexYCB mixes right and left hands; {name} has right hands only")
+    if name == "freihand":
+        from graspeval.io.datasets.freihand import read_freihand
+
+        return read_freihand(root, split)
+    if name == "ho3d":
+        from graspeval.io.datasets.ho3d import read_ho3d
+
+        if split == "evaluation":
+            raise DatasetError(ERR_HO3D_EVALUATION.format(root=root))
+        return read_ho3d(root, split, mano_dir)
+    from graspeval.io.datasets.dexycb import read_dexycb
+
+    return read_dexycb(root, split, mano_dir, side)
+
+
+def _objects_folder(name: str, root: Path, objects_dir: Path | None, object_ids: np.ndarray | None) -> Path | None:
+    """The models folder the ground truth's poses belong to, checked to hold every object used."""
+    if object_ids is None:
+        return None
+    if name == "dexycb" and objects_dir is None:
+        from graspeval.io.datasets.dexycb import models_dir
+
+        objects_dir = models_dir(root)
+    if objects_dir is None:
+        return None
+    missing = sorted({str(o) for o in object_ids if not (Path(objects_dir) / str(o) / "textured_simple.obj").is_file()})
+    if missing:
+        raise DatasetError(f"{objects_dir}: no <id>/textured_simple.obj for {', '.join(missing[:5])}"
+                           f"{' ...' if len(missing) > 5 else ''} ({name}'s poses belong to these models, "
+                           "not to the bundled scans)")
+    return Path(objects_dir)
+
+
+def provenance_path(out: str | Path) -> Path:
+    """The JSON written beside an imported file: ``gt.npz`` -> ``gt.import.json``."""
+    out = Path(out)
+    return out.with_name(out.name.removesuffix(".npz") + ".import.json")
+
+
+def _write_provenance(out: Path, doc: dict[str, Any]) -> None:
+    import graspeval
+
+    path = provenance_path(out)
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps({"schema": PROVENANCE_SCHEMA, "graspeval": graspeval.__version__, **doc}, indent=2) + "\n")
+    os.replace(tmp, path)
+
+
+def import_dataset(name: str, root: str | Path, split: str, out: str | Path, *, mano_dir: str | Path | None = None,
+                   objects_dir: str | Path | None = None, side: str | None = None,
+                   command: Sequence[str] = ()) -> dict[str, Any]:
+    """Write a dataset split as a schema v1 ground-truth file (full, hand-only or joints-only) and its provenance.
+
+    Returns:
+        the provenance document: dataset, split, counts, kind, skipped frames, the evaluate command.
+    """
+    from graspeval.io.hashing import sha256_file
+    from graspeval.io.schema import file_kind, write_hand_set
+
+    root, out = Path(root), Path(out)
+    data = read_dataset(name, root, split, mano_dir, side)
+    objects = _objects_folder(name, root, None if objects_dir is None else Path(objects_dir), data.object_id)
+    arrays = data.hand_set_arrays()
+    write_hand_set(out, **arrays)
+    kind = file_kind({k: v for k, v in arrays.items() if v is not None})
+    hint = ["graspeval", "evaluate", "PRED.npz", "--gt", str(out), "--out", "RUN"]
+    if objects is not None:
+        hint += ["--objects", str(objects)]
+    elif data.object_id is not None:  # HO3D's poses belong to the YCB-Video models, not the bundled scans
+        hint += ["--objects", "YCB_VIDEO_MODELS"]
+    if data.hand_model is not None and data.hand_model.startswith("mano") and kind == "full":
+        hint += ["--mano-dir", "MANO_DIR"]
+    hint += ["--preset", name]
+    doc = {"command": list(command), "dataset": name, "split": split, "root": str(root.resolve()),
+           "mano_dir": None if mano_dir is None else str(Path(mano_dir).resolve()),
+           "objects_dir": None if objects is None else str(objects.resolve()), "side": side, "kind": kind,
+           "n_samples": len(data), "n_skipped": len(data.skipped), "skipped": dict(data.skipped),
+           "output": {"path": str(out.resolve()), "sha256": sha256_file(out)}, "evaluate": " ".join(hint)}
+    _write_provenance(out, doc)
+    return doc
+
+
+def _gt_rows(fmt: str, gt: Any, n_entries: int, path: Path) -> np.ndarray:
+    """Row of the submission for every ground-truth sample, in the ground truth's order."""
+    if fmt == "freihand-pred":
+        from graspeval.io.datasets.freihand import freihand_index
+
+        try:
+            rows = np.array([freihand_index(s) for s in gt.sample_id])
+        except ValueError as err:
+            raise DatasetError(f"{gt.path}: {err} (import the ground truth with `graspeval import freihand`)") from None
+        if rows.max() >= n_entries:
+            raise DatasetError(f"{path}: {n_entries} entries, but the ground truth has sample index {rows.max()}")
+        return rows
+    if n_entries != len(gt):
+        raise DatasetError(f"{path}: expected {len(gt)} entries (one per ground-truth sample, in its order), "
+                           f"got {n_entries}")
+    return np.arange(len(gt))
+
+
+def import_submission(fmt: str, path: str | Path, gt_path: str | Path, out: str | Path) -> dict[str, Any]:
+    """A leaderboard ``pred.json`` as a schema v1 prediction file matched to ``gt_path``'s sample ids.
+
+    The objects (id and pose) are the ground truth's when it has them: leaderboards judge the hand
+    only, so the predicted hand is judged against the true object.
+    """
+    from graspeval.io.schema import read_hand_set, write_hand_set
+
+    if fmt not in SUBMISSION_FORMATS:
+        raise DatasetError(f"format: expected one of {list(SUBMISSION_FORMATS)}, got {fmt!r}")
+    path = Path(path)
+    if fmt == "freihand-pred":
+        from graspeval.io.datasets.freihand import read_freihand_submission as read
+    else:
+        from graspeval.io.datasets.ho3d import read_ho3d_submission as read
+    joints, verts = read(path)
+    gt = read_hand_set(gt_path)
+    if verts.shape[1] != N_MANO_VERTS:
+        raise DatasetError(f"{path}: verts_list: expected {N_MANO_VERTS} MANO vertices per hand, got {verts.shape[1]}")
+    rows = _gt_rows(fmt, gt, len(joints), path)
+    hand_model = gt.hand_model if gt.hand_model in ("mano-right", "mano-left") else "mano-right"
+    write_hand_set(out, sample_id=gt.sample_id, hand_verts=verts[rows], hand_model=hand_model,
+                   hand_joints=joints[rows], object_id=gt.object_id, object_pose=gt.object_pose)
+    return {"n_samples": int(len(rows)), "n_entries": int(len(joints)), "objects_from_gt": gt.object_id is not None}
+
+
+def export_submission(fmt: str, pred_path: str | Path, out: str | Path, order: str | Path | None = None,
+                      mano_dir: str | Path | None = None) -> dict[str, Any]:
+    """Write a prediction file (schema v1) as the leaderboard's ``pred.json``.
+
+    Args:
+        fmt: ``freihand`` or ``ho3d`` (``EXPORT_FORMATS``).
+        order: HO3D only: its ``evaluation.txt``; the server scores entries in that order.
+        mano_dir: where joints are not in the file, they are regressed from the vertices (MANO for mano-*).
+    """
+    from graspeval.io.schema import read_hand_set
+
+    if fmt not in EXPORT_FORMATS:
+        raise DatasetError(f"format: expected one of {list(EXPORT_FORMATS)}, got {fmt!r}")
+    hs = read_hand_set(pred_path)
+    if hs.hand_verts is None:
+        raise DatasetError(f"{pred_path}: a joints-only file: the {fmt} server needs vertices too (verts_list)")
+    joints = hs.hand_joints
+    if joints is None:
+        if hs.hand_model in (None, "custom"):
+            raise DatasetError(f"{pred_path}: no hand_joints and a custom hand: no joints to export")
+        from graspeval.assets.hands import load_topology
+
+        joints = load_topology(hs.hand_model, mano_dir).joints_from_vertices(hs.hand_verts)
+    if fmt == "freihand":
+        from graspeval.io.datasets.freihand import write_freihand_submission
+
+        if order is not None:
+            raise DatasetError("--order: FreiHAND's order is the sample index in the id; leave --order out")
+        write_freihand_submission(out, hs.sample_id, joints, hs.hand_verts)
+    else:
+        from graspeval.io.datasets.ho3d import read_split_order, write_ho3d_submission
+
+        write_ho3d_submission(out, hs.sample_id, joints, hs.hand_verts,
+                              None if order is None else read_split_order(order))
+    return {"n_samples": len(hs), "n_verts": int(hs.hand_verts.shape[1])}
