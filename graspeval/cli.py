@@ -86,7 +86,8 @@ def evaluate_cmd(pred: Path = typer.Argument(..., help="Prediction file (schema 
                  pd_mode: str = typer.Option("default", "--pd-mode", help="default | ray-parity | cpf"),
                  siv_mode: str = typer.Option("solid", "--siv-mode", help="solid | legacy-surface"),
                  siv_exact: bool = typer.Option(False, "--siv-exact", help="Also siv_exact_cm3: exact intersection volume by mesh booleans (watertight objects)."),
-                 no_progress: bool = typer.Option(False, "--no-progress", help="No progress bar.")) -> None:
+                 no_progress: bool = typer.Option(False, "--no-progress", help="No progress bar."),
+                 preset: str = typer.Option("default", "--preset", help="Metrics the report leads with: default | freihand | ho3d | dexycb.")) -> None:
     """Score predictions: PD, SIV, contact (and SD); with --gt also MPJPE, MPVPE, F-scores, AUC."""
     from graspeval.evaluate import EvaluateConfig, evaluate
     from graspeval.io import SchemaError
@@ -97,7 +98,7 @@ def evaluate_cmd(pred: Path = typer.Argument(..., help="Prediction file (schema 
         config = EvaluateConfig(penetration=PenetrationConfig(pd_mode=pd_mode, siv_mode=siv_mode),
                                 objects_dir=objects, mano_dir=mano_dir, workers=workers,
                                 skip_invalid=skip_invalid, simulate=not no_sim, progress=not no_progress,
-                                siv_exact=siv_exact)
+                                siv_exact=siv_exact, preset=preset)
         doc = evaluate(pred, out, gt, config)
     except SchemaError as err:
         _fail([str(p) for p in err.problems])

@@ -32,6 +32,7 @@ class EvaluateConfig:
     progress: bool = True  # progress bar on stderr
     report: bool = True  # write report.md + report.html (graspeval report DIR rebuilds them)
     siv_exact: bool = False  # also siv_exact_cm3 by manifold3d booleans (watertight objects only)
+    preset: str = "default"  # which metrics the report leads with (graspeval.report.presets)
 
 
 def _read(path: Path, config: EvaluateConfig) -> HandSet:
@@ -62,15 +63,38 @@ def _closed_faces(hs: HandSet, mano_dir: Path | None) -> tuple[np.ndarray, np.nd
                            "cap_faces": int(len(closed) - len(faces))}, None
 
 
-def _joints(hs: HandSet, topo: Any) -> np.ndarray | None:
+def _joints(hs: HandSet, topo: Any, mano_dir: Path | None = None) -> np.ndarray | None:
     if hs.hand_joints is not None:
         return hs.hand_joints.astype(np.float64)
+    if hs.hand_verts is None:
+        return None
+    if topo is None and hs.kind == "hand-only" and hs.hand_model != "custom":  # no faces loaded: only the regressor
+        from graspeval.assets.hands import load_topology
+
+        topo = load_topology(hs.hand_model, mano_dir)
     return None if topo is None else topo.joints_from_vertices(hs.hand_verts)
+
+
+def _scope(pred: HandSet, gt: HandSet | None) -> tuple[str, dict[str, str]]:
+    """The evaluation's kind (``full``, ``hand-only``, ``joints-only``) and why metric groups are skipped."""
+    skipped: dict[str, str] = {}
+    if pred.hand_verts is None:
+        skipped["geometry"] = skipped["simulation"] = "the prediction has joints only (no hand mesh)"
+    elif pred.object_id is None:
+        skipped["geometry"] = skipped["simulation"] = "no object in the prediction file (hand-only)"
+    if gt is not None:
+        if pred.hand_verts is None or gt.hand_verts is None:
+            which = "prediction" if pred.hand_verts is None else "ground truth"
+            skipped["vertex_accuracy"] = f"the {which} has joints only (no vertices)"
+    kind = "full" if "geometry" not in skipped else "hand-only" if pred.hand_verts is not None else "joints-only"
+    if kind == "hand-only" and "vertex_accuracy" in skipped:
+        kind = "joints-only"
+    return kind, skipped
 
 
 def _match(pred: HandSet, gt: HandSet) -> tuple[dict[str, list[str]], list[Problem]]:
     """Per-sample reasons that pair prediction and ground truth fails; file-level problems."""
-    if pred.hand_verts.shape[1] != gt.hand_verts.shape[1]:
+    if pred.hand_verts is not None and gt.hand_verts is not None and pred.hand_verts.shape[1] != gt.hand_verts.shape[1]:
         return {}, [Problem(gt.path, "hand_verts", f"expected {pred.hand_verts.shape[1]} vertices per hand "
                             f"(as the prediction), got {gt.hand_verts.shape[1]}")]
     reasons: dict[str, list[str]] = {}
@@ -80,7 +104,8 @@ def _match(pred: HandSet, gt: HandSet) -> tuple[dict[str, list[str]], list[Probl
             reasons.setdefault(sid, []).extend(f"ground truth {r}" for r in gt.invalid[sid])
         elif sid not in gidx:
             reasons.setdefault(sid, []).append(f"sample_id: no ground truth with this id in {gt.path}")
-        elif str(gt.object_id[gidx[sid]]) != str(pred.object_id[i]):
+        elif gt.object_id is not None and pred.object_id is not None and \
+                str(gt.object_id[gidx[sid]]) != str(pred.object_id[i]):
             reasons.setdefault(sid, []).append(
                 f"object_id: expected {gt.object_id[gidx[sid]]!r} (ground truth), got {pred.object_id[i]!r}")
     for sid in gidx:
@@ -98,20 +123,25 @@ def _jobs(pred: HandSet, gt: HandSet | None, pred_joints, gt_joints, skip: set[s
         g = gidx.get(sid)
         gt_part: dict[str, Any] = {}
         if g is not None:
-            gt_part = {"gt_verts": gt.hand_verts[g], "gt_object_pose": gt.object_pose[g],
+            gt_part = {"gt_verts": None if gt.hand_verts is None else gt.hand_verts[g],
+                       "gt_object_pose": None if gt.object_pose is None else gt.object_pose[g],
                        "gt_joints": None if gt_joints is None else gt_joints[g],
                        "gt_contact": None if gt.contact is None else gt.contact[g]}
         jobs.append(SampleJob(
-            position=i, sample_id=sid, object_id=str(pred.object_id[i]), hand_verts=pred.hand_verts[i],
-            object_pose=pred.object_pose[i], hand_joints=None if pred_joints is None else pred_joints[i],
+            position=i, sample_id=sid, object_id=None if pred.object_id is None else str(pred.object_id[i]),
+            hand_verts=None if pred.hand_verts is None else pred.hand_verts[i],
+            object_pose=None if pred.object_pose is None else pred.object_pose[i],
+            hand_joints=None if pred_joints is None else pred_joints[i],
             contact=None if pred.contact is None else pred.contact[i], **gt_part))
     return jobs
 
 
 def _protocol(config: EvaluateConfig, pred: HandSet, closed: dict[str, Any], with_gt: bool,
-              simulator: Simulator | None) -> dict[str, Any]:
+              simulator: Simulator | None, scope: tuple[str, dict[str, str]] = ("full", {})) -> dict[str, Any]:
     pen = asdict(config.penetration)
-    if simulator is None:
+    if simulator is None and "simulation" in scope[1]:
+        sim_status = f"skipped: {scope[1]['simulation']}"
+    elif simulator is None:
         sim_status = "disabled (--no-sim)" if not config.simulate else SIM_UNAVAILABLE
     else:
         sim_status = "on"
@@ -123,6 +153,9 @@ def _protocol(config: EvaluateConfig, pred: HandSet, closed: dict[str, Any], wit
                        "auc_zero_m": AUC_ZERO_M},
         "accuracy": None if not with_gt else {
             "fscore_alignment": "procrustes", "auc_alignment": "procrustes",
+            "fscore_unaligned": "f5_unaligned, f15_unaligned: no alignment",
+            "auc_variants": "auc_unaligned: none; auc_rr: wrist subtracted; auc_st: HO3D align_sc_tr "
+                            "(scale from wrist -> middle MCP, wrist moved onto the true wrist)",
             "joints": "from the file" if pred.hand_joints is not None else "regressed from vertices"},
         "contact_iou": None if not with_gt else (
             "per vertex; predicted contact from the prediction's 'contact' key, else its own distances "
@@ -134,6 +167,9 @@ def _protocol(config: EvaluateConfig, pred: HandSet, closed: dict[str, Any], wit
         "closed_hand": closed,
         "simulation": None if simulator is None else getattr(simulator, "protocol", {"simulator": repr(simulator)}),
         "simulation_status": sim_status,
+        "evaluation": scope[0],
+        "skipped": dict(scope[1]),
+        "preset": config.preset,
     }
 
 
@@ -185,16 +221,25 @@ def evaluate(pred_path: str | Path, out_dir: str | Path, gt_path: str | Path | N
     from graspeval.runner.store import ResultStore
 
     pred_path, gt_path = Path(pred_path), None if gt_path is None else Path(gt_path)
+    from graspeval.report.presets import resolve_preset
+
+    resolve_preset(config.preset)
     pred, gt, reasons = _load_inputs(pred_path, gt_path, config)
-    if not config.simulate:
+    scope = _scope(pred, gt)
+    if not config.simulate or "simulation" in scope[1]:
         simulator = None
     elif simulator is None:  # the obman protocol with the MuJoCo cross-check (graspeval sd for options)
         from graspeval.physics.simulator import make_simulator
 
         simulator = make_simulator(pred.hand_model, config.mano_dir)
-    faces, faces_closed, closed, topo = _closed_faces(pred, config.mano_dir)
-    jobs = _jobs(pred, gt, _joints(pred, topo), None if gt is None else _joints(gt, topo), set(reasons))
-    protocol = _protocol(config, pred, closed, gt is not None, simulator)
+    if scope[0] == "full":
+        faces, faces_closed, closed, topo = _closed_faces(pred, config.mano_dir)
+    else:  # no penetration, contact or simulation: the mesh's faces are not needed
+        faces = faces_closed = np.zeros((0, 3), np.int32)
+        closed, topo = {"method": f"none ({scope[0]} evaluation)", "cap_faces": 0}, None
+    gt_joints = None if gt is None else _joints(gt, topo, config.mano_dir)
+    jobs = _jobs(pred, gt, _joints(pred, topo, config.mano_dir), gt_joints, set(reasons))
+    protocol = _protocol(config, pred, closed, gt is not None, simulator, scope)
     inputs = {"pred": sha256_file(pred_path), "gt": None if gt_path is None else sha256_file(gt_path),
               "objects_dir": None if config.objects_dir is None else str(Path(config.objects_dir).resolve())}
     spec = WorkerSpec(hand_faces=faces, hand_faces_closed=faces_closed, penetration=config.penetration,
@@ -204,7 +249,7 @@ def evaluate(pred_path: str | Path, out_dir: str | Path, gt_path: str | Path | N
         wanted = {j.sample_id for j in jobs}
         results = [r for r in store.all_results() if r.sample_id in wanted]
     invalid = [{"sample_id": sid, "reasons": r} for sid, r in reasons.items()]
-    object_ids = {str(s): str(o) for s, o in zip(pred.sample_id, pred.object_id)}
+    object_ids = {str(s): "" if pred.object_id is None else str(pred.object_id[i]) for i, s in enumerate(pred.sample_id)}
     doc = write_metrics(out_dir, results, object_ids, protocol, invalid)
     from graspeval.report.rundir import write_sources
 

@@ -86,8 +86,9 @@ def align_scale_translation(
 ) -> np.ndarray:
     """Scale and translate ``pred`` as HO3D's ``align_sc_tr``.
 
-    The scale is the ratio of the lengths of one reference segment (points ``scale_indices``; in the
-    21-joint order wrist-first, (0, 4) is the wrist-to-thumb-tip segment HO3D uses), then the anchor
+    The scale is the ratio of the lengths of one reference segment (points ``scale_indices``; the
+    default (0, 4) is HO3D's own, wrist -> middle MCP in HO3D's joint order; in the FreiHAND order the
+    same bone is (0, 9), see ``graspeval.metrics.pose.HO3D_SCALE_JOINTS``), then the anchor
     point (the wrist) of the prediction is moved onto that of the ground truth. No rotation.
 
     Args:

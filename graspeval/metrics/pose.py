@@ -24,6 +24,9 @@ __all__ = [
 Alignment = Literal["none", "root", "procrustes", "scale_translation"]
 ALIGNMENTS: tuple[str, ...] = ("none", "root", "procrustes", "scale_translation")
 ROOT_INDEX = 0  # the wrist, first of the 21 joints
+# HO3D's align_sc_tr scales by the wrist -> middle MCP bone: joints (0, 4) of HO3D's order, which
+# are joints (0, 9) of the FreiHAND order used here.
+HO3D_SCALE_JOINTS = (0, 9)
 
 
 def _check_points(name: str, value: np.ndarray, n: int | None = None) -> np.ndarray:
@@ -45,7 +48,8 @@ def align(
 
     ``root`` subtracts the wrist (joint 0) from both sets; ``procrustes`` aligns ``pred`` onto
     ``gt`` by a similarity transform fitted on the points themselves (FreiHAND aligns vertices
-    on vertices); ``scale_translation`` is HO3D's wrist-anchored scale from the joints.
+    on vertices); ``scale_translation`` is HO3D's wrist-anchored scale from the joints (wrist -> middle MCP,
+    ``HO3D_SCALE_JOINTS`` in the FreiHAND order).
 
     Args:
         pred: (N, P, 3) float, metres, predicted joints or vertices.
@@ -74,7 +78,7 @@ def align(
     gj = gt if gt_joints is None else _check_points("gt_joints", gt_joints, len(pred))
     if alignment == "root":
         return pred - pj[:, ROOT_INDEX, None], gt - gj[:, ROOT_INDEX, None]
-    return align_scale_translation(pj, gj, points=pred), gt
+    return align_scale_translation(pj, gj, scale_indices=HO3D_SCALE_JOINTS, points=pred), gt
 
 
 def point_errors(

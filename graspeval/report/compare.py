@@ -30,7 +30,8 @@ __all__ = [
 COMPARE_SCHEMA = "graspeval.compare/1"
 # Protocol entries that describe the input rather than how numbers are computed (a MANO and an
 # open-hand method are comparable), and free text that says what the other entries already say.
-PROTOCOL_IGNORED = ("hand_model", "closed_hand", "simulation_status", "accuracy.joints", "contact_iou")
+PROTOCOL_IGNORED = ("hand_model", "closed_hand", "simulation_status", "accuracy.joints", "contact_iou", "preset",
+                    "evaluation")
 ERR_GATE_SYNTAX = ("--fail-on {text!r}: expected METRIC:+X (absolute, in the metric's report unit) or "
                    "METRIC:+X% (relative to the baseline), e.g. sd_cm:+5% or pd_mm:+0.5")
 ERR_GATE_METRIC = "--fail-on {text!r}: unknown metric {metric!r}; known: {known}"
@@ -118,6 +119,11 @@ def _few(ids: set[str]) -> str:
     return ", ".join(shown) + (f" and {len(ids) - 5} more" if len(ids) > 5 else "")
 
 
+def _evaluation_kind(run: RunData) -> str:
+    """``full``, ``hand-only`` or ``joints-only``; runs from before these kinds existed are full."""
+    return str((run.metrics.get("protocol") or {}).get("evaluation") or "full")
+
+
 def find_mismatches(runs: Sequence[RunData], names: Sequence[str], baseline: int = 0) -> list[str]:
     """One line per difference from the baseline in sample set, ground-truth file or protocol."""
     base, problems = runs[baseline], []
@@ -134,6 +140,10 @@ def find_mismatches(runs: Sequence[RunData], names: Sequence[str], baseline: int
         gt = ((run.sources or {}).get("gt") or {}).get("sha256")
         if base_gt and gt and gt != base_gt:
             problems.append(f"{names[i]}: evaluated against a different ground-truth file than {names[baseline]}")
+        kind, base_kind = _evaluation_kind(run), _evaluation_kind(base)
+        if kind != base_kind:
+            problems.append(f"{names[i]}: a {kind} evaluation, {names[baseline]} a {base_kind} one "
+                            "(hand-only and joints-only runs lack the metrics that need an object or vertices)")
         proto = _protocol_view(run)
         for key in sorted(set(proto) | set(base_proto)):
             if proto.get(key) != base_proto.get(key):

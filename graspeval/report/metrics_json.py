@@ -25,7 +25,7 @@ METRICS_SCHEMA = "graspeval.metrics/1"
 METRIC_KEYS = (
     "mpjpe_cm", "mpvpe_cm", "rr_mpjpe_cm", "rr_mpvpe_cm", "pa_mpjpe_cm", "pa_mpvpe_cm", "f5", "f15",
     "auc", "pd_mm", "siv_cm3", "siv_exact_cm3", "contact_ratio", "contact_iou", "sd_cm", "sd_std_cm", "sd_mujoco_cm",
-    "sd_engine_agreement",
+    "sd_engine_agreement", "st_mpjpe_cm", "f5_unaligned", "f15_unaligned", "auc_unaligned", "auc_rr", "auc_st",
 )
 # report key -> (stored per-sample key, factor from stored units to report units)
 _MEANS = {
@@ -35,11 +35,17 @@ _MEANS = {
     "f5": ("f5", 1.0), "f15": ("f15", 1.0), "pd_mm": ("pd_m", 1000.0), "siv_cm3": ("siv_m3", 1e6),
     "siv_exact_cm3": ("siv_exact_m3", 1e6),
     "contact_iou": ("contact_iou", 1.0), "sd_cm": ("sd_cm", 1.0), "sd_mujoco_cm": ("sd_mujoco_cm", 1.0),
+    "st_mpjpe_cm": ("st_mpjpe_m", 100.0), "f5_unaligned": ("f5_unaligned", 1.0),
+    "f15_unaligned": ("f15_unaligned", 1.0),
 }
+# AUC key -> the per-sample joint errors it pools: Procrustes (FreiHAND's headline), unaligned,
+# root-relative (DexYCB) and scale-translation (HO3D).
+_AUCS = {"auc": "pa_joint_errors_m", "auc_unaligned": "joint_errors_m", "auc_rr": "rr_joint_errors_m",
+         "auc_st": "st_joint_errors_m"}
 SAMPLE_COLUMNS = ("sample_id", "object_id", "status", "error", "mpjpe_cm", "mpvpe_cm", "rr_mpjpe_cm",
                   "rr_mpvpe_cm", "pa_mpjpe_cm", "pa_mpvpe_cm", "f5", "f15", "pd_mm", "siv_cm3",
                   "siv_exact_cm3", "in_contact", "contact_iou", "n_inside", "sd_cm", "sd_mujoco_cm", "sd_convex_hand_cm",
-                  "sim_error")
+                  "sim_error", "st_mpjpe_cm", "f5_unaligned", "f15_unaligned")
 AUC_ZERO_M = 1e-12  # joint errors below this (float noise of the alignment, ~1e-16 m) count as exactly 0
 STABLE_THRESHOLD_CM = 2.0  # PROTOCOLS.md: the engines agree when both are below or both above
 
@@ -52,10 +58,10 @@ def _mean(values: np.ndarray, factor: float = 1.0) -> float | None:
     return None if values.size == 0 else float(values.mean() * factor)
 
 
-def _auc(results: Sequence[Mapping[str, Any]]) -> float | None:
+def _auc(results: Sequence[Mapping[str, Any]], key: str = "pa_joint_errors_m") -> float | None:
     from graspeval.metrics.pose import auc_pck
 
-    errors = [r["pa_joint_errors_m"] for r in results if r.get("pa_joint_errors_m") is not None]
+    errors = [r[key] for r in results if r.get(key) is not None]
     if not errors:
         return None
     errors = np.array(errors, dtype=np.float64)
@@ -76,13 +82,15 @@ def aggregate(ok_metrics: Sequence[Mapping[str, Any]],
     """The dataset metrics (``METRIC_KEYS``, report units) over the samples evaluated without error.
 
     Means of per-sample values; ``auc``: PCK AUC over 0-50 mm of the Procrustes-aligned joint errors
-    pooled over samples; ``contact_ratio``: share of samples in contact; ``sd_std_cm``: population
+    pooled over samples (``auc_unaligned``, ``auc_rr``, ``auc_st``: of the unaligned, root-relative and
+    scale-translation-aligned ones); ``contact_ratio``: share of samples in contact; ``sd_std_cm``: population
     standard deviation. None where no sample has the value (no ground truth, no simulation).
     """
     out: dict[str, float | None] = dict.fromkeys(METRIC_KEYS)
     for key, (src, factor) in _MEANS.items():
         out[key] = _mean(_values(ok_metrics, src), factor)
-    out["auc"] = _auc(ok_metrics)
+    for auc_key, errors_key in _AUCS.items():
+        out[auc_key] = _auc(ok_metrics, errors_key)
     flags = _values(ok_metrics, "in_contact")
     out["contact_ratio"] = _mean(flags)
     sd = _values(ok_metrics, "sd_cm")

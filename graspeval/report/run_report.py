@@ -10,19 +10,30 @@ import numpy as np
 
 from graspeval.report.crosscheck_section import BENCHMARKS_PATH, crosscheck_blocks, is_screening, screening_note
 from graspeval.report.markdown import Block, Bullets, Figure, Gallery, Heading, Paragraph, Table, fmt_value
+from graspeval.report.presets import PRESETS, resolve_preset
 from graspeval.report.rundir import METRIC_BY_KEY, METRICS, RunData, load_run
 
 __all__ = ["HEADLINE", "build_run_report", "write_report"]
 
 # The paper's table first (MPJPE/MPVPE cm, PD mm, SIV cm^3, SD cm), then contact and accuracy scores.
-HEADLINE = ("mpjpe_cm", "mpvpe_cm", "pd_mm", "siv_cm3", "sd_cm", "contact_ratio", "contact_iou", "f5", "f15", "auc")
+HEADLINE = PRESETS["default"].headline
 _ACCURACY = {"mpjpe_cm", "mpvpe_cm", "rr_mpjpe_cm", "rr_mpvpe_cm", "pa_mpjpe_cm", "pa_mpvpe_cm", "f5", "f15", "auc",
              "contact_iou"}
 _SIM = {"sd_cm", "sd_std_cm", "sd_mujoco_cm", "sd_engine_agreement"}
+# metric -> the group of metrics.json's protocol.skipped whose reason explains its absence
+_SKIP_GROUPS = {"geometry": {"pd_mm", "siv_cm3", "siv_exact_cm3", "contact_ratio", "contact_iou"},
+                "simulation": _SIM,
+                "vertex_accuracy": {"mpvpe_cm", "rr_mpvpe_cm", "pa_mpvpe_cm", "f5", "f15", "f5_unaligned", "f15_unaligned"},
+                "joint_accuracy": {"mpjpe_cm", "rr_mpjpe_cm", "pa_mpjpe_cm", "st_mpjpe_cm", "auc", "auc_unaligned",
+                                   "auc_rr", "auc_st"}}
 
 
 def _why_missing(key: str, run: RunData) -> str:
     m = run.metrics
+    skipped = (m.get("protocol") or {}).get("skipped") or {}
+    for group, keys in _SKIP_GROUPS.items():
+        if key in keys and skipped.get(group):
+            return f"skipped: {skipped[group]}"
     if key in _SIM:
         if m.get("n_sim_failed") and m.get("n_sim_failed") == m.get("n_ok"):
             return "simulation failed on every sample"
@@ -50,6 +61,9 @@ def _summary(run: RunData) -> list[Block]:
              f"simulation: {protocol.get('simulation_status', 'unknown')}"
              + (" (screening mode: convex hand, see the note above)" if is_screening(run) else ""),
              f"ground truth: {'yes' if protocol.get('accuracy') else 'no (plausibility only)'}"]
+    if protocol.get("evaluation", "full") != "full" or protocol.get("skipped"):
+        lines.append(f"evaluation: {protocol.get('evaluation', 'full')}; "
+                     + "; ".join(f"{g.replace('_', ' ')} skipped: {r}" for g, r in (protocol.get("skipped") or {}).items()))
     if run.sources:
         for key in ("pred", "gt"):
             if run.sources.get(key):
@@ -60,11 +74,14 @@ def _summary(run: RunData) -> list[Block]:
 
 
 def _headline(run: RunData) -> list[Block]:
-    rows = tuple((METRIC_BY_KEY[k].label, _cell(k, run), METRIC_BY_KEY[k].unit or "ratio") for k in HEADLINE)
-    rest = tuple((s.label, _cell(s.key, run), s.unit or "ratio") for s in METRICS if s.key not in HEADLINE)
+    preset = resolve_preset((run.metrics.get("protocol") or {}).get("preset"))
+    rows = tuple((METRIC_BY_KEY[k].label, _cell(k, run), METRIC_BY_KEY[k].unit or "ratio") for k in preset.headline)
+    rest = tuple((s.label, _cell(s.key, run), s.unit or "ratio") for s in METRICS if s.key not in preset.headline)
+    caption = "SD: mean ± standard deviation over samples. Dataset PD is the mean of per-sample maxima."
+    if preset.name != "default":
+        caption = f"Preset {preset.name}: {preset.description}. " + caption
     return [Heading("Headline"),
-            Table(("metric", "value", "unit"), rows, "headline",
-                  "SD: mean ± standard deviation over samples. Dataset PD is the mean of per-sample maxima."),
+            Table(("metric", "value", "unit"), rows, "headline", caption),
             Heading("All metrics", 3), Table(("metric", "value", "unit"), rest, "all-metrics")]
 
 
@@ -153,6 +170,10 @@ def _distributions(run: RunData) -> list[Block]:
 def _worst(run: RunData, k: int) -> list[Block]:
     from graspeval.report.pictures import worst_sample_pictures
 
+    kind = (run.metrics.get("protocol") or {}).get("evaluation", "full")
+    if kind != "full":
+        return [Heading("Worst samples"), Paragraph(f"No pictures: a {kind} evaluation has no penetration or "
+                                                    "simulation to rank samples by, nor an object to draw.", note=True)]
     pictures, why = worst_sample_pictures(run, k)
     by = "SD" if run.simulated else "PD (not simulated)"
     blocks: list[Block] = [Heading(f"The {k} worst samples by {by}"),

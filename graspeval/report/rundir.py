@@ -67,6 +67,12 @@ METRICS: tuple[MetricSpec, ...] = (
     MetricSpec("sd_std_cm", "SD std", "cm", "lower", None),
     MetricSpec("sd_mujoco_cm", "SD (MuJoCo)", "cm", "lower", "sd_mujoco_cm"),
     MetricSpec("sd_engine_agreement", "engine agreement", "", "higher", None, ".3f"),
+    MetricSpec("st_mpjpe_cm", "ST-MPJPE (HO3D scale-translation)", "cm", "lower", "st_mpjpe_cm"),
+    MetricSpec("f5_unaligned", "F@5mm unaligned", "", "higher", "f5_unaligned", ".3f"),
+    MetricSpec("f15_unaligned", "F@15mm unaligned", "", "higher", "f15_unaligned", ".3f"),
+    MetricSpec("auc_unaligned", "AUC 0-50mm unaligned", "", "higher", None, ".3f"),
+    MetricSpec("auc_rr", "AUC 0-50mm root-relative", "", "higher", None, ".3f"),
+    MetricSpec("auc_st", "AUC 0-50mm scale-translation", "", "higher", None, ".3f"),
 )
 METRIC_BY_KEY: dict[str, MetricSpec] = {m.key: m for m in METRICS}
 

@@ -48,15 +48,16 @@ class WorkerSpec:
 class SampleJob:
     """One sample. Arrays float, metres, camera frame; ``gt_*`` None without ground truth.
 
-    hand_verts: (V, 3); hand_joints: (21, 3) or None (custom hand without joints);
-    object_pose: (4, 4) object model frame -> camera frame; contact: (V,) bool or None.
+    hand_verts: (V, 3), or None (joints only); hand_joints: (21, 3) or None (custom hand without joints);
+    object_id None and object_pose None for a hand without object; object_pose: (4, 4) object model
+    frame -> camera frame; contact: (V,) bool or None.
     """
 
     position: int
     sample_id: str
-    object_id: str
-    hand_verts: np.ndarray
-    object_pose: np.ndarray
+    object_id: str | None
+    hand_verts: np.ndarray | None
+    object_pose: np.ndarray | None
     hand_joints: np.ndarray | None = None
     contact: np.ndarray | None = None
     gt_verts: np.ndarray | None = None
@@ -111,26 +112,54 @@ def _gt_contact(job: SampleJob, geom: ObjectGeometry, config: PenetrationConfig)
     return contact_vertices(dist, inside, config.contact_threshold_m)
 
 
-def _accuracy(job: SampleJob) -> dict[str, Any]:
-    """MPJPE / MPVPE (absolute, root-relative, Procrustes), Procrustes F-scores, PA joint errors."""
-    from graspeval.metrics.pose import fscore, mpvpe, point_errors
+VERTEX_ACCURACY_KEYS = ("mpvpe_m", "pa_mpvpe_m", "rr_mpvpe_m", "f5", "f15", "f5_unaligned", "f15_unaligned")
+JOINT_ACCURACY_KEYS = ("mpjpe_m", "rr_mpjpe_m", "pa_mpjpe_m", "st_mpjpe_m", "joint_errors_m", "rr_joint_errors_m",
+                       "pa_joint_errors_m", "st_joint_errors_m")
+GEOMETRY_KEYS = ("pd_m", "siv_m3", "in_contact", "min_distance_m", "n_inside", "n_contact_vertices", "contact_iou",
+                 "siv_exact_m3")
+
+
+def _vertex_accuracy(job: SampleJob) -> dict[str, Any]:
+    """MPVPE (absolute, Procrustes) and F-scores, Procrustes-aligned (FreiHAND's headline) and unaligned."""
+    from graspeval.metrics.pose import fscore, mpvpe
 
     pv, gv = job.hand_verts[None].astype(np.float64), job.gt_verts[None].astype(np.float64)
     out: dict[str, Any] = {"mpvpe_m": float(mpvpe(pv, gv)[0]), "pa_mpvpe_m": float(mpvpe(pv, gv, "procrustes")[0])}
     for t in FSCORE_THRESHOLDS_M:
         out[f"f{round(t * 1000)}"] = float(fscore(pv, gv, t, "procrustes")[0])
-    joint_keys = ("mpjpe_m", "rr_mpjpe_m", "pa_mpjpe_m", "rr_mpvpe_m", "pa_joint_errors_m")
-    if job.hand_joints is None or job.gt_joints is None:
-        return out | dict.fromkeys(joint_keys)
+        out[f"f{round(t * 1000)}_unaligned"] = float(fscore(pv, gv, t, "none")[0])
+    return out
+
+
+def _joint_accuracy(job: SampleJob) -> dict[str, Any]:
+    """MPJPE absolute, root-relative, Procrustes and HO3D's scale-translation, with per-joint errors (PCK AUCs)."""
+    from graspeval.metrics.pose import point_errors
+
     pj, gj = job.hand_joints[None].astype(np.float64), job.gt_joints[None].astype(np.float64)
-    pa = point_errors(pj, gj, "procrustes")[0]
-    return out | {
-        "mpjpe_m": float(point_errors(pj, gj)[0].mean()),
-        "rr_mpjpe_m": float(point_errors(pj, gj, "root")[0].mean()),
-        "pa_mpjpe_m": float(pa.mean()),
-        "rr_mpvpe_m": float(mpvpe(pv, gv, "root", pj, gj)[0]),
-        "pa_joint_errors_m": [float(e) for e in pa],
-    }
+    out: dict[str, Any] = {}
+    for name, alignment in (("", "none"), ("rr_", "root"), ("pa_", "procrustes"), ("st_", "scale_translation")):
+        errors = point_errors(pj, gj, alignment)[0]
+        out[f"{name}mpjpe_m"] = float(errors.mean())
+        out[f"{name}joint_errors_m"] = [float(e) for e in errors]
+    return out
+
+
+def _accuracy(job: SampleJob) -> dict[str, Any]:
+    """Every accuracy metric the sample's arrays allow; None for the others (no vertices or no joints)."""
+    from graspeval.metrics.pose import mpvpe
+
+    has_verts = job.hand_verts is not None and job.gt_verts is not None
+    has_joints = job.hand_joints is not None and job.gt_joints is not None
+    out: dict[str, Any] = dict.fromkeys(VERTEX_ACCURACY_KEYS + JOINT_ACCURACY_KEYS)
+    if has_verts:
+        out |= _vertex_accuracy(job)
+    if has_joints:
+        out |= _joint_accuracy(job)
+    if has_verts and has_joints:
+        pv, gv = job.hand_verts[None].astype(np.float64), job.gt_verts[None].astype(np.float64)
+        pj, gj = job.hand_joints[None].astype(np.float64), job.gt_joints[None].astype(np.float64)
+        out["rr_mpvpe_m"] = float(mpvpe(pv, gv, "root", pj, gj)[0])
+    return out
 
 
 def _simulate(spec: WorkerSpec, job: SampleJob, model: Any) -> dict[str, Any]:
@@ -154,6 +183,8 @@ def _metrics(spec: WorkerSpec, job: SampleJob) -> dict[str, Any]:
     from graspeval.metrics.contact import contact_iou
     from graspeval.metrics.penetration import hand_object_metrics
 
+    if job.object_id is None or job.hand_verts is None:  # hand-only or joints-only: accuracy alone
+        return dict.fromkeys(GEOMETRY_KEYS + SIM_FIELDS) | (_accuracy(job) if _has_gt(job) else {})
     model, geom = _object(spec.objects_dir, job.object_id)
     if not spec.geometry_metrics:
         return _simulate(spec, job, model)
@@ -161,13 +192,18 @@ def _metrics(spec: WorkerSpec, job: SampleJob) -> dict[str, Any]:
     out: dict[str, Any] = dict(hom.scalars())
     out["n_contact_vertices"] = int(hom.contact_vertices.sum())
     iou = None
-    if job.gt_verts is not None:
+    if job.gt_verts is not None and job.gt_object_pose is not None:
         pred_contact = hom.contact_vertices if job.contact is None else np.asarray(job.contact, dtype=bool)
         iou = float(contact_iou(pred_contact, _gt_contact(job, geom, spec.penetration)))
+    if _has_gt(job):
         out |= _accuracy(job)
     out["contact_iou"] = iou
     out["siv_exact_m3"] = _siv_exact(spec, job, model) if spec.siv_exact else None
     return out | _simulate(spec, job, model)
+
+
+def _has_gt(job: SampleJob) -> bool:
+    return job.gt_verts is not None or job.gt_joints is not None
 
 
 def _siv_exact(spec: WorkerSpec, job: SampleJob, model: Any) -> float | None:
@@ -184,9 +220,12 @@ def run_job(spec: WorkerSpec, job: SampleJob) -> JobResult:
     """Evaluate one sample; any error becomes a ``failed`` result with its reason, never an exception.
 
     ``metrics`` keys: pd_m, siv_m3, in_contact, min_distance_m, n_inside, n_contact_vertices,
-    contact_iou (None without GT), siv_exact_m3 (None unless asked for or with an open object); with GT: mpjpe_m, rr_mpjpe_m, pa_mpjpe_m, mpvpe_m, rr_mpvpe_m,
-    pa_mpvpe_m (metres; joint ones None without joints), f5, f15 (Procrustes-aligned, FreiHAND),
-    pa_joint_errors_m (21 floats, for the PCK AUC); and ``SIM_FIELDS`` (None when simulation is off).
+    contact_iou (None without GT), siv_exact_m3 (None unless asked for or with an open object); with GT: mpjpe_m, rr_mpjpe_m, pa_mpjpe_m,
+    st_mpjpe_m (HO3D's scale-translation), mpvpe_m, rr_mpvpe_m, pa_mpvpe_m (metres; joint ones None without
+    joints, vertex ones None without vertices), f5, f15 (Procrustes-aligned, FreiHAND), f5_unaligned,
+    f15_unaligned, joint_errors_m / rr_ / pa_ / st_joint_errors_m (21 floats each, for the PCK AUCs); and
+    ``SIM_FIELDS`` (None when simulation is off). A sample without object or vertices (hand-only or
+    joints-only) has only the accuracy keys set, the geometry ones None.
     """
     try:
         return JobResult(job.position, job.sample_id, "ok", _metrics(spec, job))

@@ -22,7 +22,8 @@ GAPS = np.array([0.010, 0.002, -0.004, -0.008, 0.003])
 KEYS = {"schema", "n_samples", "n_ok", "n_invalid", "n_sim_failed", "mpjpe_cm", "mpvpe_cm", "rr_mpjpe_cm",
         "rr_mpvpe_cm", "pa_mpjpe_cm", "pa_mpvpe_cm", "f5", "f15", "auc", "pd_mm", "siv_cm3",
         "siv_exact_cm3", "contact_ratio", "contact_iou", "sd_cm", "sd_std_cm", "sd_mujoco_cm", "sd_engine_agreement",
-        "sd_crosscheck", "protocol", "invalid", "failed", "versions"}
+        "sd_crosscheck", "protocol", "invalid", "failed", "versions",
+        "st_mpjpe_cm", "f5_unaligned", "f15_unaligned", "auc_unaligned", "auc_rr", "auc_st"}
 ACCURACY = ("mpjpe_cm", "mpvpe_cm", "rr_mpjpe_cm", "rr_mpvpe_cm", "pa_mpjpe_cm", "pa_mpvpe_cm", "f5", "f15", "auc")
 runner = CliRunner()
 
@@ -81,6 +82,9 @@ def test_gt_as_prediction_is_perfect(files, tmp_path):
     for key in ("mpjpe_cm", "mpvpe_cm", "rr_mpjpe_cm", "rr_mpvpe_cm", "pa_mpjpe_cm", "pa_mpvpe_cm"):
         assert doc[key] == pytest.approx(0.0, abs=1e-6), key
     assert doc["f5"] == 1.0 and doc["f15"] == 1.0 and doc["auc"] == pytest.approx(1.0)
+    assert doc["f5_unaligned"] == 1.0 and doc["f15_unaligned"] == 1.0 and doc["st_mpjpe_cm"] == pytest.approx(0.0, abs=1e-6)
+    assert doc["auc_unaligned"] == doc["auc_rr"] == 1.0 and doc["auc_st"] == pytest.approx(1.0)
+    assert doc["protocol"]["evaluation"] == "full" and doc["protocol"]["skipped"] == {}
     assert doc["contact_iou"] == 1.0
     # PD: the deepest vertex is the one placed against the face, so PD equals the known depth
     assert doc["pd_mm"] == pytest.approx(np.mean(np.maximum(-GAPS, 0)) * 1000, abs=1e-3)
