@@ -70,8 +70,10 @@ def validate_cmd(path: Path = typer.Argument(..., help="Prediction or ground-tru
     except SchemaError as err:
         _fail([str(p) for p in err.problems])
     extra = [k for k, v in (("hand_joints", hs.hand_joints), ("contact", hs.contact)) if v is not None]
-    console.print(f"{path}: valid, {len(hs)} samples, hand_model {hs.hand_model!r}, "
-                  f"{hs.hand_verts.shape[1]} vertices, {len(set(hs.object_id.tolist()))} objects"
+    verts = "no vertices" if hs.hand_verts is None else f"{hs.hand_verts.shape[1]} vertices"
+    objects = "no object" if hs.object_id is None else f"{len(set(hs.object_id.tolist()))} objects"
+    kind = "" if hs.kind == "full" else f" ({hs.kind})"
+    console.print(f"{path}: valid{kind}, {len(hs)} samples, hand_model {hs.hand_model!r}, {verts}, {objects}"
                   + (f", with {', '.join(extra)}" if extra else ""), highlight=False)
 
 

@@ -63,6 +63,8 @@ def run_sd(pred_path: str | Path, out_dir: str | Path, config: SDRunConfig = SDR
     pred_path = Path(pred_path)
     read = EvaluateConfig(objects_dir=config.objects_dir, mano_dir=config.mano_dir, skip_invalid=config.skip_invalid)
     pred, _, reasons = _load_inputs(pred_path, None, read)
+    if pred.kind != "full":
+        raise ValueError(f"{pred_path}: a {pred.kind} file: simulation needs a hand mesh and an object")
     simulator = make_simulator(pred.hand_model, config.mano_dir, engines=config.engines, protocol=config.protocol,
                                hand_geometry=config.hand_geometry, failure_value_m=config.failure_value_m,
                                stable_threshold_cm=config.stable_threshold_cm, config=config.sim,

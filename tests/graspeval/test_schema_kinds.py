@@ -68,3 +68,15 @@ def test_full_file_missing_object_pose_is_still_an_error(tmp_path):
     with pytest.raises(SchemaError):
         write_hand_set(tmp_path / "x.npz", sample_id=["a"], hand_verts=np.zeros((1, 5, 3)), hand_model="custom",
                        object_id=["x"])
+
+
+def test_cli_validate_and_sd_on_reduced_files(tmp_path):
+    from typer.testing import CliRunner
+
+    from graspeval.cli import app
+
+    path = write_hand_set(tmp_path / "j.npz", sample_id=["a", "b", "c"], hand_joints=_joints())
+    r = CliRunner().invoke(app, ["validate", str(path)])
+    assert r.exit_code == 0 and "valid (joints-only), 3 samples" in r.output and "no vertices, no object" in r.output
+    r = CliRunner().invoke(app, ["sd", str(path), "--out", str(tmp_path / "run"), "--no-progress"])
+    assert r.exit_code == 2 and "a joints-only file: simulation needs a hand mesh and an object" in r.output
