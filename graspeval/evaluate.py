@@ -226,6 +226,8 @@ def evaluate(pred_path: str | Path, out_dir: str | Path, gt_path: str | Path | N
     resolve_preset(config.preset)
     pred, gt, reasons = _load_inputs(pred_path, gt_path, config)
     scope = _scope(pred, gt)
+    if gt is None and pred.hand_verts is None:
+        raise ValueError(f"{pred_path}: a joints-only prediction has nothing to judge without --gt (no mesh, no object)")
     if not config.simulate or "simulation" in scope[1]:
         simulator = None
     elif simulator is None:  # the obman protocol with the MuJoCo cross-check (graspeval sd for options)

@@ -162,6 +162,9 @@ def _distributions(run: RunData) -> list[Block]:
         blocks.append(Figure(scatter_png([pd[s] for s in ids], [acc[s] for s in ids], "PD (mm)", f"{label} (cm)",
                                          f"{label} against PD, one point per sample"), "scatter_accuracy_pd",
                              f"{label} against PD"))
+    elif (run.metrics.get("protocol") or {}).get("evaluation", "full") != "full":
+        blocks.append(Paragraph(f"No penetration in a {run.metrics['protocol']['evaluation']} evaluation, so "
+                                "there is nothing to plot.", note=True))
     else:
         blocks.append(Paragraph("No ground truth: accuracy is not measured, so there is nothing to plot.", note=True))
     return blocks

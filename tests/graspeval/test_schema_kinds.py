@@ -80,3 +80,5 @@ def test_cli_validate_and_sd_on_reduced_files(tmp_path):
     assert r.exit_code == 0 and "valid (joints-only), 3 samples" in r.output and "no vertices, no object" in r.output
     r = CliRunner().invoke(app, ["sd", str(path), "--out", str(tmp_path / "run"), "--no-progress"])
     assert r.exit_code == 2 and "a joints-only file: simulation needs a hand mesh and an object" in r.output
+    r = CliRunner().invoke(app, ["evaluate", str(path), "--out", str(tmp_path / "run2"), "--no-progress"])
+    assert r.exit_code == 2 and "a joints-only prediction has nothing to judge without --gt" in r.output

@@ -37,7 +37,7 @@ __all__ = ["HO3D_SPLITS", "IMAGE_SIZE", "read_ho3d", "read_ho3d_meta", "read_ho3
 
 HO3D_SPLITS = ("train", "evaluation")
 IMAGE_SIZE = (640, 480)  # width, height in pixels
-_TRAIN_KEYS = ("handPose", "handBeta", "handTrans", "handJoints3D", "camMat")
+_TRAIN_KEYS = ("handPose", "handBeta", "handTrans", "handJoints3D")
 
 
 def read_ho3d_meta(path: str | Path) -> dict[str, Any]:
