@@ -70,8 +70,10 @@ def validate_cmd(path: Path = typer.Argument(..., help="Prediction or ground-tru
     except SchemaError as err:
         _fail([str(p) for p in err.problems])
     extra = [k for k, v in (("hand_joints", hs.hand_joints), ("contact", hs.contact)) if v is not None]
-    console.print(f"{path}: valid, {len(hs)} samples, hand_model {hs.hand_model!r}, "
-                  f"{hs.hand_verts.shape[1]} vertices, {len(set(hs.object_id.tolist()))} objects"
+    verts = "no vertices" if hs.hand_verts is None else f"{hs.hand_verts.shape[1]} vertices"
+    objects = "no object" if hs.object_id is None else f"{len(set(hs.object_id.tolist()))} objects"
+    kind = "" if hs.kind == "full" else f" ({hs.kind})"
+    console.print(f"{path}: valid{kind}, {len(hs)} samples, hand_model {hs.hand_model!r}, {verts}, {objects}"
                   + (f", with {', '.join(extra)}" if extra else ""), highlight=False)
 
 
@@ -86,7 +88,8 @@ def evaluate_cmd(pred: Path = typer.Argument(..., help="Prediction file (schema 
                  pd_mode: str = typer.Option("default", "--pd-mode", help="default | ray-parity | cpf"),
                  siv_mode: str = typer.Option("solid", "--siv-mode", help="solid | legacy-surface"),
                  siv_exact: bool = typer.Option(False, "--siv-exact", help="Also siv_exact_cm3: exact intersection volume by mesh booleans (watertight objects)."),
-                 no_progress: bool = typer.Option(False, "--no-progress", help="No progress bar.")) -> None:
+                 no_progress: bool = typer.Option(False, "--no-progress", help="No progress bar."),
+                 preset: str = typer.Option("default", "--preset", help="Metrics the report leads with: default | freihand | ho3d | dexycb.")) -> None:
     """Score predictions: PD, SIV, contact (and SD); with --gt also MPJPE, MPVPE, F-scores, AUC."""
     from graspeval.evaluate import EvaluateConfig, evaluate
     from graspeval.io import SchemaError
@@ -97,7 +100,7 @@ def evaluate_cmd(pred: Path = typer.Argument(..., help="Prediction file (schema 
         config = EvaluateConfig(penetration=PenetrationConfig(pd_mode=pd_mode, siv_mode=siv_mode),
                                 objects_dir=objects, mano_dir=mano_dir, workers=workers,
                                 skip_invalid=skip_invalid, simulate=not no_sim, progress=not no_progress,
-                                siv_exact=siv_exact)
+                                siv_exact=siv_exact, preset=preset)
         doc = evaluate(pred, out, gt, config)
     except SchemaError as err:
         _fail([str(p) for p in err.problems])
@@ -188,6 +191,11 @@ def compare_cmd(runs: list[Path] = typer.Argument(..., help="Run folders (from `
         (err_console if g["failed"] else console).print(line, highlight=False, markup=False)
     if failed:
         raise typer.Exit(1)
+
+
+from graspeval.cli_datasets import register as _register_dataset_commands  # noqa: E402
+
+_register_dataset_commands(app, _fail, console)
 
 
 def main() -> None:
