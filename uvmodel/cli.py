@@ -130,12 +130,17 @@ def synth(
     objects: Optional[str] = typer.Option(None, "--objects", help="Comma-separated object ids (default: the 21 DexYCB objects)."),
     image_format: str = typer.Option("png", "--format", help="Image format: png or jpg."),
     workers: int = typer.Option(1, "--workers", min=1, help="Processes (the bytes do not depend on it)."),
+    views: int = typer.Option(1, "--views", min=1, help="Cameras per grasp, orbiting about the gravity axis."),
+    split: str = typer.Option("", "--split", help="train, val or test: each split's grasps come from its own seed "
+                              "(none shared between splits, nor with the demo split)."),
+    elevation: float = typer.Option(0.0, "--elevation", min=0.0, max=0.6,
+                                    help="Camera pitch range in radians (0: gravity exactly image-down)."),
 ) -> None:
     """Write a synthetic dataset: images, masks, labels, index.json, card.md and a schema v1 gt.npz."""
     from uvmodel.data.commands import run_synth
 
     try:
-        summary = run_synth(out, n, size, seed, objects, image_format, _err, workers)
+        summary = run_synth(out, n, size, seed, objects, image_format, _err, workers, views, split, elevation)
     except (KeyError, ValueError) as exc:
         _fail(str(exc))
     _err.print(f"wrote {summary.n_written} samples to {out} ({summary.n_skipped} already there)", highlight=False)
@@ -156,6 +161,75 @@ def demo_split(
     except (KeyError, ValueError) as exc:
         _fail(str(exc))
     _err.print("wrote " + ", ".join(str(p) for p in paths), highlight=False)
+
+
+train_app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
+                        help="Train a network (resumable: the same command continues a killed run).")
+app.add_typer(train_app, name="train")
+
+
+@train_app.command("rgb2uv")
+def train_rgb2uv(
+    data: Path = typer.Option(..., "--data", help="Training dataset folder (`uvmodel synth --split train`)."),
+    val: Optional[Path] = typer.Option(None, "--val", help="Validation dataset folder (`uvmodel synth --split val`)."),
+    out: Path = typer.Option(..., "--out", help="Run folder: last.pt, best.pt, history.csv, curves.png."),
+    preset: str = typer.Option("cpu", "--preset", help="paper, cpu or tiny (uvmodel.train.presets)."),
+    epochs: Optional[int] = typer.Option(None, "--epochs", min=1, help="Override the preset's epochs."),
+    batch_size: Optional[int] = typer.Option(None, "--batch-size", min=1, help="Override the batch size (per process)."),
+    lr: Optional[float] = typer.Option(None, "--lr", min=0.0, help="Override the learning rate."),
+    device: str = typer.Option("cpu", "--device", help="cpu, cuda, cuda:1, ..."),
+    seed: int = typer.Option(0, "--seed", help="Seed of initialisation, shuffling and augmentation."),
+    workers: int = typer.Option(0, "--workers", min=0, help="DataLoader worker processes."),
+    root: Optional[str] = typer.Option(None, "--root", help="Root mode recorded for prediction: object (default) or gt."),
+    backbone_weights: Optional[Path] = typer.Option(None, "--backbone-weights",
+                                                    help="A torchvision ResNet state dict to start the encoder from."),
+    resume: bool = typer.Option(True, "--resume/--no-resume", help="Continue from OUT/last.pt when it exists."),
+) -> None:
+    """Train RGB2UV (U-Net: UV coordinate map, contact mask, texture) on synthetic data."""
+    from uvmodel.train.checkpoint import CheckpointError
+    from uvmodel.train.commands import run_train_rgb2uv
+
+    for name, folder in (("--data", data), ("--val", val)):
+        if folder is not None and not (folder / "index.json").is_file():
+            _fail(f"{name}: {str(folder)!r} is not a dataset folder (no index.json)")
+    if backbone_weights is not None and not backbone_weights.is_file():
+        _fail(f"--backbone-weights: {str(backbone_weights)!r} is not a file")
+    if not resume and (out / "last.pt").exists():
+        _fail(f"--out: {str(out)!r} already holds a run (last.pt); use another folder or --resume")
+    try:
+        summary = run_train_rgb2uv(data, val, out, preset, epochs=epochs, batch_size=batch_size, lr=lr, device=device,
+                                   seed=seed, workers=workers, root=root, backbone_weights=backbone_weights,
+                                   log=lambda m: _err.print(m, highlight=False))
+    except (CheckpointError, ValueError) as exc:
+        _fail(str(exc))
+    _err.print(f"trained {summary.epochs_run} epochs ({summary.steps_run} steps, {summary.seconds:.0f} s); "
+               f"best validation score {summary.best_score:.3f}; {out}/best.pt", highlight=False)
+
+
+@app.command()
+def predict(
+    checkpoint: Path = typer.Option(..., "--checkpoint", help="RGB2UV checkpoint (best.pt, last.pt or assets/models/rgb2uv_cpu.pt)."),
+    data: Path = typer.Option(..., "--data", help="Dataset folder (e.g. assets/demo)."),
+    out: Path = typer.Option(..., "--out", help="Schema v1 prediction file to write (pred.json is written beside it)."),
+    save_maps: Optional[Path] = typer.Option(None, "--save-maps", help="Also keep P_hat, M_con and the texture map (npz)."),
+    root: Optional[str] = typer.Option(None, "--root", help="object (wrist depth from the given object) or gt; default: the checkpoint's."),
+    device: str = typer.Option("cpu", "--device", help="cpu, cuda, ..."),
+    batch_size: int = typer.Option(16, "--batch-size", min=1),
+) -> None:
+    """Predict hand meshes and contact from images with RGB2UV; writes a file `graspeval evaluate` scores."""
+    from graspeval.io.schema import SchemaError
+    from uvmodel.infer.predict import run_predict
+    from uvmodel.train.checkpoint import CheckpointError
+
+    if not (data / "index.json").is_file():
+        _fail(f"--data: {str(data)!r} is not a dataset folder (no index.json)")
+    if out.suffix != ".npz":
+        _fail(f"--out: expected a file ending in .npz, got {str(out)!r}")
+    try:
+        path = run_predict(checkpoint, data, out, save_maps, root, device, batch_size, _err)
+    except (CheckpointError, SchemaError, ValueError) as exc:
+        _fail(str(exc))
+    _err.print(f"wrote {path}" + (f" and {save_maps}" if save_maps else ""), highlight=False)
 
 
 def main() -> None:

@@ -1,0 +1,212 @@
+"""RGB2UV: a U-Net (torchvision ResNet encoder) from one hand crop to the UV coordinate map, contact mask and texture."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+import torch.nn as nn
+import torch.nn.functional as nnf
+
+from uvmodel.checks import check_shape
+
+__all__ = ["BACKBONES", "ROOT_MODES", "RGB2UV", "RGB2UVConfig", "RGB2UVOutput", "load_backbone_weights"]
+
+BACKBONES = ("resnet18", "resnet34", "resnet50")
+ROOT_MODES = ("object", "gt")  # where T^-1 takes the wrist depth from (see RGB2UVConfig.root)
+_STAGE_CHANNELS = {"resnet18": (64, 64, 128, 256, 512), "resnet34": (64, 64, 128, 256, 512),
+                   "resnet50": (64, 256, 512, 1024, 2048)}
+# Image normalisation of torchvision's ResNets (ImageNet statistics), so a user's pretrained weights fit.
+_MEAN, _STD = (0.485, 0.456, 0.406), (0.229, 0.224, 0.225)
+
+
+@dataclass(frozen=True)
+class RGB2UVConfig:
+    """Options of the network.
+
+    backbone: one of ``BACKBONES`` (the paper: resnet50).
+    image_size: side in pixels of the square input crop (the paper: 256).
+    uv_resolution: R, texels per side of the output maps (the paper: 256). R must be
+        image_size / 32 times a power of two, at least image_size / 16.
+    decoder_channels: output channels of the decoder stages, from the bottleneck outwards (one per
+        stage; the decoder has log2(32 R / image_size) stages, extra entries are ignored).
+    root: "object" (the paper's setting: the wrist depth is the given object centre's depth plus a
+        regressed offset) or "gt" (the ground-truth wrist depth, as many published evaluations assume).
+        Both train the root head; the mode decides which depth ``predict`` uses, and is recorded.
+    root_scale_m: metres per unit of the root head's raw output.
+    """
+
+    backbone: str = "resnet50"
+    image_size: int = 256
+    uv_resolution: int = 256
+    decoder_channels: tuple[int, ...] = (256, 128, 64, 32, 32)
+    root: str = "object"
+    root_scale_m: float = 0.1
+
+    def __post_init__(self) -> None:
+        if self.backbone not in BACKBONES:
+            raise ValueError(f"backbone: expected one of {BACKBONES}, got {self.backbone!r}")
+        if self.root not in ROOT_MODES:
+            raise ValueError(f"root: expected one of {ROOT_MODES}, got {self.root!r}")
+        if self.image_size % 32:
+            raise ValueError(f"image_size: expected a multiple of 32, got {self.image_size}")
+        ratio = self.uv_resolution * 32 / self.image_size
+        if ratio < 2 or ratio != 2 ** round(math.log2(ratio)):
+            raise ValueError(f"uv_resolution: expected image_size / 32 times a power of two >= 2 "
+                             f"(image_size {self.image_size}), got {self.uv_resolution}")
+        if len(self.decoder_channels) < self.n_stages:
+            raise ValueError(f"decoder_channels: expected at least {self.n_stages} entries, "
+                             f"got {len(self.decoder_channels)}")
+
+    @property
+    def n_stages(self) -> int:
+        """Decoder stages: each doubles the resolution, from image_size / 32 to uv_resolution."""
+        return round(math.log2(self.uv_resolution * 32 / self.image_size))
+
+
+@dataclass
+class RGB2UVOutput:
+    """What the network predicts for a batch of B crops (R = uv_resolution).
+
+    uv: (B, 3, R, R) float, the coordinate map P_hat (normalised u, v, d; ``uvmodel.uv.camera``).
+    contact_logits: (B, 1, R, R) float, logits of the contact mask M_con.
+    texture: (B, 3, R, R) float in [0, 1], the texture map.
+    root_offset: (B,) float, metres, predicted wrist depth minus the object centre's depth.
+    """
+
+    uv: torch.Tensor
+    contact_logits: torch.Tensor
+    texture: torch.Tensor
+    root_offset: torch.Tensor
+
+
+def _conv_block(c_in: int, c_out: int) -> nn.Sequential:
+    return nn.Sequential(nn.Conv2d(c_in, c_out, 3, padding=1, bias=False), nn.BatchNorm2d(c_out), nn.ReLU(inplace=True),
+                         nn.Conv2d(c_out, c_out, 3, padding=1, bias=False), nn.BatchNorm2d(c_out), nn.ReLU(inplace=True))
+
+
+class _Encoder(nn.Module):
+    """A torchvision ResNet cut into its five stages (strides 2, 4, 8, 16, 32); random initialisation."""
+
+    def __init__(self, backbone: str) -> None:
+        super().__init__()
+        import torchvision
+
+        net = getattr(torchvision.models, backbone)(weights=None)
+        self.net = net
+        self.channels = _STAGE_CHANNELS[backbone]
+        del net.fc  # no classifier: the state dict of a torchvision ResNet still loads (strict=False)
+
+    def forward(self, x: torch.Tensor) -> list[torch.Tensor]:
+        n = self.net
+        s1 = n.relu(n.bn1(n.conv1(x)))
+        s2 = n.layer1(n.maxpool(s1))
+        s3 = n.layer2(s2)
+        s4 = n.layer3(s3)
+        s5 = n.layer4(s4)
+        return [s1, s2, s3, s4, s5]
+
+
+class _Decoder(nn.Module):
+    """Symmetric U-Net decoder: upsample x2, concatenate the encoder stage of that resolution, two convs.
+
+    The output lives in UV space, not image space: the skip connections carry image features of the
+    same resolution (resized when the UV resolution differs from the image's), as the paper's U-Net.
+    """
+
+    def __init__(self, enc_channels: tuple[int, ...], widths: tuple[int, ...], n_stages: int, out_channels: int,
+                 image_size: int, uv_resolution: int) -> None:
+        super().__init__()
+        bottleneck = image_size // 32
+        # encoder stage k (0-based) has resolution image_size / 2^(k+1); stage 4 is the bottleneck
+        self.skips, blocks, c = [], [], enc_channels[4]
+        for i in range(n_stages):
+            res = bottleneck * 2 ** (i + 1)
+            k = round(math.log2(image_size / res)) - 1  # the encoder stage at that resolution
+            skip = k if 0 <= k < 4 else None  # none finer than the first stage (stride 2)
+            self.skips.append(skip)
+            c_skip = enc_channels[skip] if skip is not None else 0
+            blocks.append(_conv_block(c + c_skip, widths[i]))
+            c = widths[i]
+        self.blocks = nn.ModuleList(blocks)
+        self.head = nn.Conv2d(c, out_channels, 1)
+
+    def forward(self, feats: list[torch.Tensor]) -> torch.Tensor:
+        x = feats[4]
+        for block, skip in zip(self.blocks, self.skips):
+            x = nnf.interpolate(x, scale_factor=2, mode="bilinear", align_corners=False)
+            if skip is not None:
+                s = feats[skip]
+                if s.shape[-1] != x.shape[-1]:
+                    s = nnf.interpolate(s, size=x.shape[-2:], mode="bilinear", align_corners=False)
+                x = torch.cat([x, s], dim=1)
+            x = block(x)
+        return self.head(x)
+
+
+class RGB2UV(nn.Module):
+    """The paper's RGB2UV: ResNet encoder, three U-Net decoders (P, M_con, texture) and a wrist-depth head.
+
+    Args:
+        config: the ``RGB2UVConfig``.
+    """
+
+    def __init__(self, config: RGB2UVConfig = RGB2UVConfig()) -> None:
+        super().__init__()
+        self.config = config
+        self.encoder = _Encoder(config.backbone)
+        enc = self.encoder.channels
+        args = (enc, config.decoder_channels, config.n_stages)
+        size = (config.image_size, config.uv_resolution)
+        self.uv_decoder = _Decoder(*args, 3, *size)
+        self.contact_decoder = _Decoder(*args, 1, *size)
+        self.texture_decoder = _Decoder(*args, 3, *size)
+        # wrist depth offset from the pooled bottleneck and where the object centre is in the crop
+        self.root_head = nn.Sequential(nn.Linear(enc[4] + 3, 256), nn.ReLU(inplace=True), nn.Linear(256, 1))
+        self.register_buffer("mean", torch.tensor(_MEAN).view(1, 3, 1, 1), persistent=False)
+        self.register_buffer("std", torch.tensor(_STD).view(1, 3, 1, 1), persistent=False)
+
+    def forward(self, image: torch.Tensor, object_uvd: torch.Tensor) -> RGB2UVOutput:
+        """Predict the maps of a batch of crops.
+
+        Args:
+            image: (B, 3, S, S) float in [0, 1], S = ``config.image_size``, RGB.
+            object_uvd: (B, 3) float: the given object centre in the crop, normalised (u, v) as
+                ``uvmodel.uv.camera`` and its depth in metres (what the root head is told of the object).
+
+        Returns:
+            RGB2UVOutput (shapes in its docstring).
+        """
+        S = self.config.image_size
+        check_shape("image", image, ("B", 3, S, S))
+        check_shape("object_uvd", object_uvd, (image.shape[0], 3))
+        feats = self.encoder((image - self.mean) / self.std)
+        pooled = feats[4].mean(dim=(2, 3))
+        hint = torch.cat([object_uvd[:, :2], object_uvd[:, 2:] - 0.5], dim=1)  # depths of about 0.3-0.7 m
+        root = self.root_head(torch.cat([pooled, hint], dim=1))[:, 0] * self.config.root_scale_m
+        return RGB2UVOutput(uv=self.uv_decoder(feats), contact_logits=self.contact_decoder(feats),
+                            texture=torch.sigmoid(self.texture_decoder(feats)), root_offset=root)
+
+
+def load_backbone_weights(model: RGB2UV, path) -> list[str]:
+    """Load a torchvision ResNet state dict (a local file, read with ``weights_only=True``) into the encoder.
+
+    Returns the keys of the file that were not used (the classifier ``fc.*``). Raises ValueError when the
+    file is not a state dict of the configured backbone.
+    """
+    from uvmodel.train.checkpoint import load_weights_only
+
+    state = load_weights_only(path)
+    if not isinstance(state, dict) or not all(isinstance(v, torch.Tensor) for v in state.values()):
+        raise ValueError(f"{path}: expected a torchvision ResNet state dict (name -> tensor)")
+    unused = sorted(k for k in state if k.startswith("fc."))
+    state = {k: v for k, v in state.items() if not k.startswith("fc.")}
+    try:
+        missing, unexpected = model.encoder.net.load_state_dict(state, strict=False)
+    except RuntimeError as exc:  # a tensor of another shape: another backbone
+        raise ValueError(f"{path}: not a {model.config.backbone} state dict ({str(exc).splitlines()[0]})") from None
+    if missing or unexpected:
+        raise ValueError(f"{path}: not a {model.config.backbone} state dict (missing {missing[:3]}, "
+                         f"unexpected {unexpected[:3]})")
+    return unused

@@ -1,0 +1,78 @@
+"""Checkpoints: state dicts and the run's config as JSON, written atomically, read with ``weights_only=True``."""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+
+import torch
+
+__all__ = ["CHECKPOINT_FORMAT", "CheckpointError", "load_checkpoint", "load_weights_only", "save_checkpoint"]
+
+CHECKPOINT_FORMAT = "uvgrasp-checkpoint-1"
+ERR_UNSAFE = ("{path}: refused: the file holds more than tensors and plain values (it would run code when "
+              "unpickled); uvmodel reads checkpoints with torch.load(weights_only=True) only ({reason})")
+ERR_NOT_CHECKPOINT = "{path}: not a uvmodel checkpoint: {reason}"
+
+
+class CheckpointError(ValueError):
+    """A checkpoint that cannot be used: missing, unsafe, of another format or another network."""
+
+
+def load_weights_only(path: str | Path):
+    """``torch.load(path, map_location="cpu", weights_only=True)`` with errors that name the file."""
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"{path}: no such file")
+    try:
+        return torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # noqa: BLE001 - torch raises UnpicklingError, RuntimeError, EOFError ...
+        text = str(exc).strip().splitlines()
+        reason = text[0] if text else type(exc).__name__
+        if "weights_only" in str(exc) or "Unsupported global" in str(exc) or "Unpickler" in str(exc):
+            raise CheckpointError(ERR_UNSAFE.format(path=path, reason=reason[:200])) from None
+        raise CheckpointError(ERR_NOT_CHECKPOINT.format(path=path, reason=reason[:200])) from None
+
+
+def save_checkpoint(path: str | Path, *, kind: str, config: dict, model: dict, **extra) -> Path:
+    """Write {format, kind, config (JSON text), model (state dict), **extra} atomically.
+
+    Args:
+        kind: the network ("rgb2uv", "graspvae", ...). config: JSON-ready dict (network, preset, data).
+        model: the model's state dict. extra: optimiser state, counters (tensors, numbers, strings only).
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    payload = {"format": CHECKPOINT_FORMAT, "kind": kind, "config": json.dumps(config, sort_keys=True),
+               "model": model, **extra}
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-", suffix=".pt")
+    os.close(fd)
+    try:
+        torch.save(payload, tmp)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+    return path
+
+
+def load_checkpoint(path: str | Path, kind: str | None = None) -> dict:
+    """Read a checkpoint written by ``save_checkpoint``; ``config`` comes back parsed.
+
+    Raises CheckpointError when the file is unsafe, not of this format, or of another ``kind``.
+    """
+    data = load_weights_only(path)
+    if not isinstance(data, dict) or data.get("format") != CHECKPOINT_FORMAT:
+        found = data.get("format") if isinstance(data, dict) else type(data).__name__
+        raise CheckpointError(ERR_NOT_CHECKPOINT.format(path=path, reason=f"expected format {CHECKPOINT_FORMAT!r}, "
+                                                                          f"got {found!r}"))
+    if kind is not None and data.get("kind") != kind:
+        raise CheckpointError(ERR_NOT_CHECKPOINT.format(path=path, reason=f"expected a {kind} checkpoint, "
+                                                                          f"got {data.get('kind')!r}"))
+    try:
+        data["config"] = json.loads(data["config"])
+    except (KeyError, TypeError, json.JSONDecodeError):
+        raise CheckpointError(ERR_NOT_CHECKPOINT.format(path=path, reason="config is not JSON")) from None
+    return data

@@ -1,0 +1,121 @@
+"""The paper's losses as pure functions of tensors: L_P, L_grad, L_Mcon, L_V, L_texture (+ the root depth term)."""
+
+from __future__ import annotations
+
+import torch
+
+from uvmodel.checks import check_shape
+
+__all__ = ["contact_loss", "gradient_loss", "masked_l1", "root_loss", "ssim_loss", "texture_loss", "uv_loss",
+           "vertex_loss"]
+
+
+def _mean_over(mask: torch.Tensor, value: torch.Tensor) -> torch.Tensor:
+    """sum(value * mask) / sum(mask * channels); 0 (with a gradient path) when the mask is empty."""
+    weight = mask.expand_as(value)
+    return (value * weight).sum() / weight.sum().clamp(min=1.0)
+
+
+def masked_l1(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """Mean |pred - target| over the masked texels and channels.
+
+    Args:
+        pred, target: (B, C, H, W) float, any unit (the loss has that unit).
+        mask: (B, 1, H, W) or (1, 1, H, W) float 0/1.
+    """
+    check_shape("pred", pred, ("B", "C", "H", "W"))
+    check_shape("target", target, tuple(pred.shape))
+    check_shape("mask", mask, ("B", 1, pred.shape[2], pred.shape[3]))
+    return _mean_over(mask, (pred - target).abs())
+
+
+def uv_loss(P_hat: torch.Tensor, P: torch.Tensor, M: torch.Tensor) -> torch.Tensor:
+    """L_P = |P - P_hat| . M: mean L1 over the hand texels of the atlas mask M.
+
+    Args:
+        P_hat, P: (B, 3, R, R) float, normalised (u, v, d). M: (B or 1, 1, R, R) float 0/1.
+    """
+    return masked_l1(P_hat, P, M)
+
+
+def gradient_loss(P_hat: torch.Tensor, P: torch.Tensor, M: torch.Tensor) -> torch.Tensor:
+    """L_grad = |grad P - grad P_hat| . M: forward differences along rows and columns, each counted
+    where both texels of the difference lie in M; the two directions averaged.
+
+    Args as ``uv_loss``.
+    """
+    check_shape("P_hat", P_hat, ("B", "C", "H", "W"))
+    check_shape("P", P, tuple(P_hat.shape))
+    check_shape("M", M, ("B", 1, P.shape[2], P.shape[3]))
+    d = P_hat - P
+    mx = M[..., :, 1:] * M[..., :, :-1]
+    my = M[..., 1:, :] * M[..., :-1, :]
+    gx = (d[..., :, 1:] - d[..., :, :-1]).abs()
+    gy = (d[..., 1:, :] - d[..., :-1, :]).abs()
+    return 0.5 * (_mean_over(mx, gx) + _mean_over(my, gy))
+
+
+def contact_loss(contact_logits: torch.Tensor, M_con: torch.Tensor, M: torch.Tensor) -> torch.Tensor:
+    """L_Mcon = |M_con - sigmoid(logits)|: mean L1 over the atlas texels (the paper's L1 on the mask).
+
+    Args:
+        contact_logits: (B, 1, R, R) float. M_con: (B, 1, R, R) float 0/1. M: (B or 1, 1, R, R) float 0/1.
+    """
+    return masked_l1(torch.sigmoid(contact_logits), M_con, M)
+
+
+def vertex_loss(V_hat: torch.Tensor, V: torch.Tensor) -> torch.Tensor:
+    """L_V = |V - V_hat|: mean L1 over vertices and coordinates, in metres.
+
+    Args:
+        V_hat, V: (B, V, 3) float, metres, camera frame.
+    """
+    check_shape("V_hat", V_hat, ("B", "V", 3))
+    check_shape("V", V, tuple(V_hat.shape))
+    return (V_hat - V).abs().mean()
+
+
+def root_loss(root_hat: torch.Tensor, root: torch.Tensor) -> torch.Tensor:
+    """|z_root - z_root_hat|, metres: the wrist-depth head's loss (not in the paper, which does not say how
+    its T^-1 gets the depth; see ``RGB2UVConfig.root``).
+
+    Args:
+        root_hat, root: (B,) float, metres.
+    """
+    check_shape("root_hat", root_hat, ("B",))
+    check_shape("root", root, tuple(root_hat.shape))
+    return (root_hat - root).abs().mean()
+
+
+def ssim_loss(x: torch.Tensor, y: torch.Tensor, window: int = 11) -> torch.Tensor:
+    """1 - SSIM(x, y), mean over pixels and channels (kornia's SSIM, Gaussian window, values in [0, 1]).
+
+    Args:
+        x, y: (B, C, H, W) float in [0, 1].
+    """
+    import kornia
+
+    check_shape("x", x, ("B", "C", "H", "W"))
+    check_shape("y", y, tuple(x.shape))
+    return 1.0 - kornia.metrics.ssim(x, y, window, max_val=1.0).mean()
+
+
+def texture_loss(rendered: torch.Tensor, image: torch.Tensor, silhouette: torch.Tensor,
+                 ssim_weight: float = 10.0) -> tuple[torch.Tensor, torch.Tensor]:
+    """L_texture = L_pixel + ssim_weight L_SSIM with L_pixel = |I . S_gt - I_re| and L_SSIM = 1 - SSIM(I . S_gt, I_re).
+
+    Args:
+        rendered: (B, 3, H, W) float in [0, 1], I_re: the predicted mesh with the predicted texture
+            (0 off its silhouette).
+        image: (B, 3, H, W) float in [0, 1], the input image I.
+        silhouette: (B, 1, H, W) float 0/1, S_gt, the ground-truth hand's silhouette.
+
+    Returns:
+        (L_texture, L_pixel): L_pixel is the mean over all pixels and channels.
+    """
+    check_shape("rendered", rendered, ("B", 3, "H", "W"))
+    check_shape("image", image, tuple(rendered.shape))
+    check_shape("silhouette", silhouette, (rendered.shape[0], 1, rendered.shape[2], rendered.shape[3]))
+    target = image * silhouette
+    pixel = (target - rendered).abs().mean()
+    return pixel + ssim_weight * ssim_loss(target, rendered), pixel

@@ -1,0 +1,103 @@
+"""RGB2UV as a training task: its network, the paper's loss L = L_P + L_grad + 10 L_Mcon + L_V + 10 L_texture
+(+ the wrist-depth term) and a validation pass scored with graspeval's metric functions."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import torch
+
+from uvmodel.infer.decode import decode_hand, object_hint
+from uvmodel.nets.rgb2uv import RGB2UV, RGB2UVConfig
+from uvmodel.train import losses
+
+__all__ = ["LossWeights", "RGB2UVTask", "validate_rgb2uv"]
+
+
+@dataclass(frozen=True)
+class LossWeights:
+    """Weights of the terms of RGB2UV's loss; defaults are the paper's (``root`` is ours, see ``losses.root_loss``)."""
+
+    uv: float = 1.0
+    grad: float = 1.0
+    contact: float = 10.0
+    verts: float = 1.0
+    texture: float = 10.0
+    ssim: float = 10.0  # inside L_texture: L_pixel + ssim L_SSIM
+    root: float = 1.0
+
+
+class RGB2UVTask:
+    """Args: net: the network's options. weights: the loss weights. hand_model: topology of the data;
+    mapper: its UVMapper at R (None builds it); preset: the preset's name (recorded)."""
+
+    kind = "rgb2uv"
+
+    def __init__(self, net: RGB2UVConfig, weights: LossWeights = LossWeights(), hand_model: str = "openhand-right",
+                 mapper=None, preset: str = "") -> None:
+        from graspeval.assets.hands import load_topology
+        from uvmodel.uv.mapper import UVMapper
+
+        self.net, self.weights, self.hand_model, self.preset = net, weights, hand_model, preset
+        self.mapper = mapper if mapper is not None else UVMapper(hand_model, net.uv_resolution)
+        self.topology = load_topology(hand_model)
+
+    def build_model(self) -> RGB2UV:
+        return RGB2UV(self.net)
+
+    def config_record(self) -> dict:
+        return {"net": asdict(self.net), "weights": asdict(self.weights), "hand_model": self.hand_model,
+                "preset": self.preset}
+
+    def loss(self, model, batch: dict) -> tuple[torch.Tensor, dict[str, float]]:
+        from uvmodel.uv.texture_render import texture_loss_inputs
+
+        w, S = self.weights, self.net.image_size
+        mapper = self.mapper.to(batch["image"].device)
+        out = model(batch["image"], object_hint(batch["object_centre"], batch["K"], S))
+        M = batch["M"]
+        parts = {"uv": losses.uv_loss(out.uv, batch["P"], M), "grad": losses.gradient_loss(out.uv, batch["P"], M),
+                 "contact": losses.contact_loss(out.contact_logits, batch["M_con"], M)}
+        gt_root = batch["root_depth"]
+        # L_V and the render read the mesh from P_hat with the true wrist depth: they judge the map itself
+        V_hat = decode_hand(mapper, out.uv, out.contact_logits, out.root_offset, batch["K"], S, "gt",
+                            batch["object_centre"], gt_root).verts
+        parts["verts"] = losses.vertex_loss(V_hat, batch["verts"])
+        if w.texture > 0:
+            rendered, s_gt, _ = texture_loss_inputs(mapper, out.uv, out.texture, batch["image"], batch["verts"],
+                                                    batch["K"], gt_root)
+            parts["texture"], parts["pixel"] = losses.texture_loss(rendered.image, batch["image"], s_gt, w.ssim)
+        parts["root"] = losses.root_loss(batch["object_centre"][:, 2] + out.root_offset, gt_root)
+        total = sum(getattr(w, k) * v for k, v in parts.items() if k != "pixel")
+        return total, {k: float(v.detach()) for k, v in parts.items()}
+
+    def validate(self, model, dataset) -> dict[str, float]:
+        return validate_rgb2uv(model, dataset, self.mapper, self.topology, self.net.image_size, self.net.root)
+
+
+def validate_rgb2uv(model, dataset, mapper, topology, image_size: int, root: str, batch_size: int = 16) -> dict:
+    """MPJPE (absolute and root-relative), MPVPE (cm) and contact IoU of ``model`` on ``dataset`` in ``root``
+    mode, with graspeval's metric functions; ``score`` is the root-relative MPJPE in cm."""
+    from graspeval.metrics import contact_iou, mpjpe, mpvpe
+
+    device = next(model.parameters()).device
+    mapper = mapper.to(device)
+    loader = torch.utils.data.DataLoader(dataset, batch_size=batch_size, shuffle=False)
+    pred_v, gt_v, gt_j, pred_c, gt_c = [], [], [], [], []
+    for batch in loader:
+        image, K, centre = batch["image"].to(device), batch["K"].to(device), batch["object_centre"].to(device)
+        out = model(image, object_hint(centre, K, image_size))
+        hand = decode_hand(mapper, out.uv, out.contact_logits, out.root_offset, K, image_size, root, centre,
+                           batch["root_depth"].to(device))
+        pred_v.append(hand.verts.double().cpu().numpy())
+        pred_c.append(hand.contact.cpu().numpy())
+        gt_v.append(batch["verts"].double().numpy())
+        gt_j.append(batch["joints"].double().numpy())
+        gt_c.append(batch["contact"].numpy())
+    pv, gv, gj = np.concatenate(pred_v), np.concatenate(gt_v), np.concatenate(gt_j)
+    pj = topology.joints_from_vertices(pv)
+    rr = 100 * float(mpjpe(pj, gj, "root").mean())
+    return {"mpjpe_cm": 100 * float(mpjpe(pj, gj, "none").mean()), "mpjpe_rr_cm": rr,
+            "mpvpe_cm": 100 * float(mpvpe(pv, gv, "none").mean()),
+            "contact_iou": float(np.mean(contact_iou(np.concatenate(pred_c), np.concatenate(gt_c)))), "score": rr}
