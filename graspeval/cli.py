@@ -31,6 +31,20 @@ def _fail(lines: list[str] | str) -> None:
     raise typer.Exit(EXIT_USER_ERROR)
 
 
+def _print_version(value: bool) -> None:
+    if value:
+        from graspeval import __version__
+
+        typer.echo(f"graspeval {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(version: bool = typer.Option(False, "--version", callback=_print_version, is_eager=True,
+                                       help="Print the version and exit.")) -> None:
+    """Physics-checked evaluation of 3D hand-object reconstructions."""
+
+
 @app.command("objects")
 def objects_cmd(objects: Optional[Path] = ObjectsOpt,
                 as_json: bool = typer.Option(False, "--json", help="Print JSON instead of a table.")) -> None:
@@ -64,7 +78,10 @@ def validate_cmd(path: Path = typer.Argument(..., help="Prediction or ground-tru
     from graspeval.io import read_hand_set, SchemaError
     from graspeval.io.library import library_validators
 
-    hand_model_verts, is_known_object = library_validators(objects, mano_dir)
+    try:
+        hand_model_verts, is_known_object = library_validators(objects, mano_dir)
+    except (ValueError, OSError) as err:
+        _fail(str(err))
     try:
         hs = read_hand_set(path, hand_model_verts=hand_model_verts, is_known_object=is_known_object)
     except SchemaError as err:

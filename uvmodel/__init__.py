@@ -1,5 +1,5 @@
 """uvmodel: UV-map hand-object reconstruction with latent grasp optimisation (torch)."""
 
-__all__ = ["__version__"]
+from graspeval import __version__  # one distribution, one version
 
-__version__ = "0.1.0"
+__all__ = ["__version__"]

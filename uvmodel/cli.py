@@ -17,8 +17,17 @@ _MESH_SUFFIXES = (".ply", ".obj", ".stl", ".off", ".glb")
 USAGE_ERROR = 2
 
 
+def _print_version(value: bool) -> None:
+    if value:
+        from uvmodel import __version__
+
+        typer.echo(f"uvmodel {__version__}")
+        raise typer.Exit()
+
+
 @app.callback()
-def _root() -> None:
+def _root(version: bool = typer.Option(False, "--version", callback=_print_version, is_eager=True,
+                                       help="Print the version and exit.")) -> None:
     """uvmodel: UV-based hand-object reconstruction with grasp optimisation."""
 
 
@@ -158,6 +167,23 @@ def demo_split(
     _err.print("wrote " + ", ".join(str(p) for p in paths), highlight=False)
 
 
+TORCH_MODULES = ("torch", "torchvision", "kornia")  # what `pip install 'uvgrasp[torch]'` adds
+ERR_NO_TORCH = "error: this uvmodel command needs {module}, which is not installed: pip install 'uvgrasp[torch]'"
+
+
 def main() -> None:
-    """Entry point of the ``uvmodel`` console script."""
-    app()
+    """Entry point of the ``uvmodel`` console script.
+
+    The commands import torch when they run (``--help`` and ``--version`` do not), so a plain
+    ``pip install uvgrasp`` gets one line naming the extra and exit status 2 instead of a traceback.
+    """
+    import sys
+
+    try:
+        app()
+    except ModuleNotFoundError as exc:
+        module = (exc.name or "").split(".")[0]
+        if module not in TORCH_MODULES:
+            raise
+        print(ERR_NO_TORCH.format(module=module), file=sys.stderr)
+        sys.exit(USAGE_ERROR)

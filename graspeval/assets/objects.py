@@ -47,6 +47,10 @@ YCB_TREE_FILES = ("google_16k/textured.obj", "textured_simple.obj")
 ERR_UNKNOWN = "unknown object id {object_id!r}; close matches: {matches}"
 ERR_MILLIMETRES = ("{path}: bounding box of {extent:.3f} exceeds {limit} m; object meshes must be in "
                    "metres (this looks like millimetres: divide the coordinates by 1000)")
+ERR_EMPTY = ("the object library is empty: no <id>/meta.json under {bundled}{user}; reinstall uvgrasp "
+             "(its wheel carries the 21 objects) or point UVGRASP_ASSETS_DIR at a folder holding objects/ "
+             "(now {env})")
+ERR_UNREADABLE = "{path}: object library cannot be read: {reason}"
 ERR_STALE = ("{object_id}: committed convex decomposition was made for mesh {stored}, the mesh is {actual}; "
              "rebuild with scripts/build_objects.py")
 
@@ -173,7 +177,21 @@ def _find_user_files(objects_dir: Path) -> dict[str, Path]:
 
 
 def _read_meta(folder: Path) -> dict:
-    return json.loads((folder / "meta.json").read_text())
+    path = folder / "meta.json"
+    try:
+        return json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ObjectFileError(ERR_UNREADABLE.format(path=path, reason=exc)) from exc
+
+
+def _find_bundled(bundled_dir: Path) -> set[str]:
+    """Ids of the bundled objects (folders holding meta.json); none when the folder is absent."""
+    try:
+        if not bundled_dir.is_dir():
+            return set()
+        return {p.name for p in bundled_dir.iterdir() if (p / "meta.json").is_file()}
+    except OSError as exc:
+        raise ObjectFileError(ERR_UNREADABLE.format(path=bundled_dir, reason=exc)) from exc
 
 
 def _load_bundled(folder: Path) -> ObjectModel:
@@ -210,6 +228,8 @@ def _load_user(object_id: str, path: Path, bundled_meta: dict | None) -> ObjectM
 class ObjectLibrary:
     """Objects by id: the bundled 21, plus or overridden by a user's folder. Loads lazily, caches.
 
+    Raises ObjectFileError (a ValueError) when the library would be empty or cannot be read.
+
     objects_dir: optional flat folder of ``<id>.{obj,ply,stl}`` or a YCB tree
     (``<id>/google_16k/textured.obj`` or ``<id>/textured_simple.obj``), meshes in metres.
     cache_dir: where user-object decompositions are stored (default :func:`default_cache_dir`).
@@ -221,8 +241,12 @@ class ObjectLibrary:
         self._cache_dir = Path(cache_dir) if cache_dir is not None else default_cache_dir()
         self._config = config
         self._user_files = _find_user_files(Path(objects_dir)) if objects_dir is not None else {}
-        bundled = {p.name for p in self._bundled_dir.iterdir() if (p / "meta.json").is_file()} \
-            if self._bundled_dir.is_dir() else set()
+        bundled = _find_bundled(self._bundled_dir)
+        if not bundled and not self._user_files:
+            user = "" if objects_dir is None else f" and no mesh in {objects_dir}"
+            env = os.environ.get("UVGRASP_ASSETS_DIR")
+            raise ObjectFileError(ERR_EMPTY.format(bundled=self._bundled_dir, user=user,
+                                                   env=repr(env) if env else "unset"))
         self._bundled = bundled
         order = [i for i in DEXYCB_OBJECT_IDS if i in bundled | set(self._user_files)]
         rest = sorted((bundled | set(self._user_files)) - set(order))

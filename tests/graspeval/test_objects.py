@@ -199,3 +199,25 @@ def test_convex_parts_follow_the_surface(object_id):
     obj = lib.get(object_id)
     dist = _outside_hulls_m(obj.vertices, lib.convex_parts(object_id), bound_m=0.002)
     assert dist.max() < 0.002, f"{object_id}: a mesh vertex lies {dist.max() * 1e3:.2f} mm outside every hull"
+
+
+def test_an_empty_library_is_an_error_naming_the_folder(tmp_path):
+    with pytest.raises(ObjectFileError, match=r"object library is empty: .*" + tmp_path.name):
+        ObjectLibrary(bundled_dir=tmp_path / "missing")
+    (tmp_path / "user").mkdir()
+    with pytest.raises(ObjectFileError, match=r"and no mesh in .*user"):
+        ObjectLibrary(tmp_path / "user", bundled_dir=tmp_path)
+
+
+def test_a_user_folder_alone_is_a_library(tmp_path):
+    trimesh.creation.box((0.05, 0.05, 0.05)).export(tmp_path / "my_box.stl")
+    lib = ObjectLibrary(tmp_path, cache_dir=tmp_path / "cache", bundled_dir=tmp_path / "missing")
+    assert lib.ids() == ("my_box",)
+
+
+def test_unreadable_object_metadata_names_the_file(tmp_path):
+    (tmp_path / "broken").mkdir()
+    (tmp_path / "broken" / "meta.json").write_text("{not json")
+    lib = ObjectLibrary(bundled_dir=tmp_path)
+    with pytest.raises(ObjectFileError, match=r"broken/meta.json: object library cannot be read"):
+        lib.summary_rows()

@@ -24,9 +24,12 @@ SAMPLING = ("fit", "bilinear")  # schemes of ``map_to_mesh``; see ``uvmodel.uv.s
 
 
 def default_cache_dir() -> Path:
-    """``UVGRASP_CACHE_DIR``/uv when set, else <repo>/.cache/uv (git-ignored)."""
+    """``UVGRASP_CACHE_DIR``/uv when set, else <repo>/.cache/uv (git-ignored) in a checkout and
+    ~/.cache/uvgrasp/uv in an installed package (never inside site-packages)."""
     root = os.environ.get("UVGRASP_CACHE_DIR")
-    return (Path(root) if root else paths.REPO_ROOT / ".cache") / "uv"
+    if root:
+        return Path(root) / "uv"
+    return (paths.REPO_ROOT / ".cache" if paths.IN_CHECKOUT else Path.home() / ".cache" / "uvgrasp") / "uv"
 
 
 @dataclass(frozen=True, eq=False)
