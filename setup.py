@@ -19,4 +19,5 @@ setup(
     packages=find_packages(include=["graspeval", "graspeval.*", "uvmodel", "uvmodel.*"]) + ["uvgrasp_assets"],
     package_dir={"uvgrasp_assets": "assets"},
     package_data={"uvgrasp_assets": ASSET_FILES},
+    include_package_data=False,  # exactly the files above, whatever else lies in the folders
 )
