@@ -254,3 +254,16 @@ def test_bad_input(mapper64):
         UVMapper("openhand-right", 2, cache_dir=False)
     with pytest.raises(ValueError, match=r"sampling: expected one of \('fit', 'bilinear'\), got 'nearest'"):
         UVMapper("openhand-right", 64, cache_dir=False, sampling="nearest")
+
+
+def test_default_cache_dir_is_never_inside_an_installed_package(monkeypatch, tmp_path):
+    from graspeval import paths
+
+    monkeypatch.delenv("UVGRASP_CACHE_DIR", raising=False)
+    monkeypatch.setenv("HOME", str(tmp_path))
+    monkeypatch.setattr(paths, "IN_CHECKOUT", False)
+    assert mapper_mod.default_cache_dir() == tmp_path / ".cache" / "uvgrasp" / "uv"
+    monkeypatch.setattr(paths, "IN_CHECKOUT", True)
+    assert mapper_mod.default_cache_dir() == paths.REPO_ROOT / ".cache" / "uv"
+    monkeypatch.setenv("UVGRASP_CACHE_DIR", str(tmp_path / "c"))
+    assert mapper_mod.default_cache_dir() == tmp_path / "c" / "uv"
