@@ -38,7 +38,6 @@ OBJECT_ID = "061_foam_brick"
 TIMEOUT = 300
 
 
-
 def _clean_env() -> dict[str, str]:
     """This process's environment without what points Python at the checkout or changes uvgrasp."""
     return {k: v for k, v in os.environ.items() if not k.startswith(("PYTHON", "UVGRASP_", "VIRTUAL_ENV", "PYTEST"))}
