@@ -35,6 +35,13 @@ class RGB2UVConfig:
         regressed offset) or "gt" (the ground-truth wrist depth, as many published evaluations assume).
         Both train the root head; the mode decides which depth ``predict`` uses, and is recorded.
     root_scale_m: metres per unit of the root head's raw output.
+    texel_channels: channels of a learned per-texel embedding (R x R) given to the heads, 0 for none.
+
+    Convention (why the decoder is told where it is): the output lives in UV space, where every texel is
+    one fixed point of the hand surface, but convolutions are translation-equivariant and the skip
+    connections carry image-space features. Every decoder stage therefore also gets two channels of its
+    texel coordinates (CoordConv), and the heads a learned embedding per texel, so a texel's output can
+    depend on which part of the hand it is.
     """
 
     backbone: str = "resnet50"
@@ -43,6 +50,7 @@ class RGB2UVConfig:
     decoder_channels: tuple[int, ...] = (256, 128, 64, 32, 32)
     root: str = "object"
     root_scale_m: float = 0.1
+    texel_channels: int = 8
 
     def __post_init__(self) -> None:
         if self.backbone not in BACKBONES:
@@ -115,8 +123,7 @@ class _Decoder(nn.Module):
     same resolution (resized when the UV resolution differs from the image's), as the paper's U-Net.
     """
 
-    def __init__(self, enc_channels: tuple[int, ...], widths: tuple[int, ...], n_stages: int, out_channels: int,
-                 image_size: int, uv_resolution: int) -> None:
+    def __init__(self, enc_channels: tuple[int, ...], widths: tuple[int, ...], n_stages: int, image_size: int) -> None:
         super().__init__()
         bottleneck = image_size // 32
         # encoder stage k (0-based) has resolution image_size / 2^(k+1); stage 4 is the bottleneck
@@ -127,10 +134,10 @@ class _Decoder(nn.Module):
             skip = k if 0 <= k < 4 else None  # none finer than the first stage (stride 2)
             self.skips.append(skip)
             c_skip = enc_channels[skip] if skip is not None else 0
-            blocks.append(_conv_block(c + c_skip, widths[i]))
+            blocks.append(_conv_block(c + c_skip + 2, widths[i]))
             c = widths[i]
         self.blocks = nn.ModuleList(blocks)
-        self.head = nn.Conv2d(c, out_channels, 1)
+        self.out_channels = c
 
     def forward(self, feats: list[torch.Tensor]) -> torch.Tensor:
         x = feats[4]
@@ -141,12 +148,27 @@ class _Decoder(nn.Module):
                 if s.shape[-1] != x.shape[-1]:
                     s = nnf.interpolate(s, size=x.shape[-2:], mode="bilinear", align_corners=False)
                 x = torch.cat([x, s], dim=1)
-            x = block(x)
-        return self.head(x)
+            x = block(torch.cat([x, _coords(x)], dim=1))
+        return x
+
+
+def _coords(x: torch.Tensor) -> torch.Tensor:
+    """(B, 2, H, W) texel-centre coordinates in [-1, 1] (column, row), the CoordConv channels."""
+    B, _, H, W = x.shape
+    ys = (torch.arange(H, device=x.device, dtype=x.dtype) + 0.5) * 2 / H - 1
+    xs = (torch.arange(W, device=x.device, dtype=x.dtype) + 0.5) * 2 / W - 1
+    grid = torch.stack(torch.meshgrid(xs, ys, indexing="xy"))
+    return grid[None].expand(B, 2, H, W)
+
+
+def _head(c_in: int, c_out: int) -> nn.Sequential:
+    """One output head on the decoder's features: a 3x3 conv of its own, then a 1x1 projection."""
+    return nn.Sequential(nn.Conv2d(c_in, c_in, 3, padding=1), nn.ReLU(inplace=True), nn.Conv2d(c_in, c_out, 1))
 
 
 class RGB2UV(nn.Module):
-    """The paper's RGB2UV: ResNet encoder, three U-Net decoders (P, M_con, texture) and a wrist-depth head.
+    """The paper's RGB2UV: ResNet encoder, a U-Net decoder with three heads (P, M_con, texture) and a
+    wrist-depth head on the bottleneck.
 
     Args:
         config: the ``RGB2UVConfig``.
@@ -157,11 +179,11 @@ class RGB2UV(nn.Module):
         self.config = config
         self.encoder = _Encoder(config.backbone)
         enc = self.encoder.channels
-        args = (enc, config.decoder_channels, config.n_stages)
-        size = (config.image_size, config.uv_resolution)
-        self.uv_decoder = _Decoder(*args, 3, *size)
-        self.contact_decoder = _Decoder(*args, 1, *size)
-        self.texture_decoder = _Decoder(*args, 3, *size)
+        self.decoder = _Decoder(enc, config.decoder_channels, config.n_stages, config.image_size)
+        R, e = config.uv_resolution, config.texel_channels
+        self.texel_embedding = nn.Parameter(torch.zeros(1, e, R, R)) if e else None
+        c = self.decoder.out_channels + e
+        self.uv_head, self.contact_head, self.texture_head = _head(c, 3), _head(c, 1), _head(c, 3)
         # wrist depth offset from the pooled bottleneck and where the object centre is in the crop
         self.root_head = nn.Sequential(nn.Linear(enc[4] + 3, 256), nn.ReLU(inplace=True), nn.Linear(256, 1))
         self.register_buffer("mean", torch.tensor(_MEAN).view(1, 3, 1, 1), persistent=False)
@@ -185,8 +207,11 @@ class RGB2UV(nn.Module):
         pooled = feats[4].mean(dim=(2, 3))
         hint = torch.cat([object_uvd[:, :2], object_uvd[:, 2:] - 0.5], dim=1)  # depths of about 0.3-0.7 m
         root = self.root_head(torch.cat([pooled, hint], dim=1))[:, 0] * self.config.root_scale_m
-        return RGB2UVOutput(uv=self.uv_decoder(feats), contact_logits=self.contact_decoder(feats),
-                            texture=torch.sigmoid(self.texture_decoder(feats)), root_offset=root)
+        x = self.decoder(feats)
+        if self.texel_embedding is not None:
+            x = torch.cat([x, self.texel_embedding.expand(x.shape[0], -1, -1, -1)], dim=1)
+        return RGB2UVOutput(uv=self.uv_head(x), contact_logits=self.contact_head(x),
+                            texture=torch.sigmoid(self.texture_head(x)), root_offset=root)
 
 
 def load_backbone_weights(model: RGB2UV, path) -> list[str]:

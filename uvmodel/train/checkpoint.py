@@ -29,10 +29,14 @@ def load_weights_only(path: str | Path):
     try:
         return torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # noqa: BLE001 - torch raises UnpicklingError, RuntimeError, EOFError ...
-        text = str(exc).strip().splitlines()
-        reason = text[0] if text else type(exc).__name__
-        if "weights_only" in str(exc) or "Unsupported global" in str(exc) or "Unpickler" in str(exc):
-            raise CheckpointError(ERR_UNSAFE.format(path=path, reason=reason[:200])) from None
+        text = str(exc)
+        # torch names the refused global ("unsupported GLOBAL posix.system ..."); any other failure is a bad file
+        lines = [ln.strip() for ln in text.splitlines() if "GLOBAL" in ln or "Unsupported global" in ln]
+        if lines:
+            raise CheckpointError(ERR_UNSAFE.format(path=path, reason=lines[0][:200])) from None
+        detail = [ln.strip() for ln in text.splitlines() if ln.strip() and "Weights only load failed" not in ln
+                  and "file an issue" not in ln and "Check the documentation" not in ln]
+        reason = detail[0] if detail else type(exc).__name__
         raise CheckpointError(ERR_NOT_CHECKPOINT.format(path=path, reason=reason[:200])) from None
 
 

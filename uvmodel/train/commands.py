@@ -40,7 +40,7 @@ def run_train_rgb2uv(data: Path, val: Path | None, out: Path, preset: str, *, ep
 
     p = rgb2uv_preset(preset, epochs=epochs, batch_size=batch_size, lr=lr, device=device, seed=seed,
                       workers=workers, root=root)
-    task = RGB2UVTask(p.net, preset=p.name)
+    task = RGB2UVTask(p.net, p.weights, preset=p.name)
     if backbone_weights is not None:
         build = task.build_model
 

@@ -6,6 +6,7 @@ from dataclasses import dataclass, replace
 
 from uvmodel.nets.rgb2uv import RGB2UVConfig
 from uvmodel.train.loop import TrainConfig
+from uvmodel.train.rgb2uv_task import LossWeights
 from uvmodel.uv.augment import AugmentConfig
 
 __all__ = ["PRESET_NAMES", "Preset", "rgb2uv_preset"]
@@ -15,12 +16,13 @@ PRESET_NAMES = ("paper", "cpu", "tiny")
 
 @dataclass(frozen=True)
 class Preset:
-    """A resolved preset: the network, the training loop and the data augmentation."""
+    """A resolved preset: the network, the training loop, the data augmentation and the loss weights."""
 
     name: str
     net: RGB2UVConfig
     train: TrainConfig
     augment: AugmentConfig | None
+    weights: LossWeights = LossWeights()
 
 
 # Measured on the 2-core development machine (reports/benchmarks.md, bm_rgb2uv): see the README for why
@@ -30,8 +32,11 @@ _RGB2UV = {
     "paper": Preset("paper", RGB2UVConfig("resnet50", 256, 256, (256, 128, 64, 32, 32)),
                     TrainConfig(epochs=80, batch_size=64, lr=1e-4, milestones=(20, 40, 60)), AugmentConfig()),
     "cpu": Preset("cpu", RGB2UVConfig("resnet18", 64, 32, (96, 64, 32, 32)),
-                  TrainConfig(epochs=12, batch_size=16, lr=1e-3, milestones=(8, 11), checkpoint_every=50),
-                  AugmentConfig(scale=(0.9, 1.1), rotation_rad=0.6, shift=0.05)),
+                  TrainConfig(epochs=12, batch_size=16, lr=1e-3, milestones=(9,), checkpoint_every=50),
+                  AugmentConfig(scale=(0.9, 1.1), rotation_rad=0.3, shift=0.05),
+                  # L_texture at the paper's weight 10 was 97 % of the loss here and the map did not learn
+                  # in 2 epochs (val MPJPE 8.9 cm root-relative); 1 keeps it at about a third
+                  LossWeights(texture=1.0)),
     "tiny": Preset("tiny", RGB2UVConfig("resnet18", 64, 16, (16, 16, 8)),
                    TrainConfig(epochs=2, batch_size=4, lr=1e-3, steps_per_epoch=3, checkpoint_every=2), None),
 }

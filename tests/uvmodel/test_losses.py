@@ -1,0 +1,85 @@
+"""The RGB2UV losses: zero at the target, a known shift gives that shift, gradcheck in float64, bad shapes."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from uvmodel.train import losses
+
+
+def _maps(B=2, C=3, R=6, seed=0, dtype=torch.float64):
+    g = torch.Generator().manual_seed(seed)
+    P = torch.rand(B, C, R, R, generator=g, dtype=dtype)
+    M = (torch.rand(1, 1, R, R, generator=g) > 0.3).to(dtype).expand(B, 1, R, R).contiguous()
+    return P, M
+
+
+def test_uv_loss_zero_at_target_and_equals_a_known_shift():
+    P, M = _maps()
+    assert losses.uv_loss(P, P, M).item() == 0.0
+    assert losses.uv_loss(P + 0.25, P, M).item() == pytest.approx(0.25, abs=1e-12)
+    # texels outside M do not count: a change there leaves the loss at 0
+    off = P + 5.0 * (1 - M)
+    assert losses.uv_loss(off, P, M).item() == pytest.approx(0.0, abs=1e-12)
+
+
+def test_gradient_loss_ignores_constant_shifts_and_sees_a_ramp():
+    P, M = _maps()
+    assert losses.gradient_loss(P + 0.7, P, M).item() == pytest.approx(0.0, abs=1e-12)
+    R = P.shape[-1]
+    ramp = torch.arange(R, dtype=P.dtype).view(1, 1, 1, R)  # +1 per column: |d/dx| = 1, d/dy = 0
+    full = torch.ones_like(M)
+    assert losses.gradient_loss(P + ramp, P, full).item() == pytest.approx(0.5, abs=1e-12)
+
+
+def test_contact_loss_is_l1_of_the_sigmoid():
+    logits = torch.tensor([[[[0.0, 100.0], [-100.0, 0.0]]]], dtype=torch.float64)
+    target = torch.tensor([[[[1.0, 1.0], [0.0, 0.0]]]], dtype=torch.float64)
+    M = torch.ones(1, 1, 2, 2, dtype=torch.float64)
+    assert losses.contact_loss(logits, target, M).item() == pytest.approx((0.5 + 0 + 0 + 0.5) / 4, abs=1e-12)
+
+
+def test_vertex_and_root_losses_in_metres():
+    V = torch.rand(2, 10, 3, dtype=torch.float64)
+    assert losses.vertex_loss(V, V).item() == 0.0
+    assert losses.vertex_loss(V + torch.tensor([0.01, 0.0, 0.0], dtype=V.dtype), V).item() == pytest.approx(0.01 / 3)
+    z = torch.tensor([0.5, 0.6], dtype=torch.float64)
+    assert losses.root_loss(z + 0.02, z).item() == pytest.approx(0.02)
+
+
+def test_texture_loss_zero_when_the_render_equals_the_masked_image():
+    g = torch.Generator().manual_seed(1)
+    image = torch.rand(1, 3, 24, 24, generator=g, dtype=torch.float64)
+    sil = torch.zeros(1, 1, 24, 24, dtype=torch.float64)
+    sil[..., 6:18, 4:20] = 1
+    total, pixel = losses.texture_loss(image * sil, image, sil)
+    assert total.item() == pytest.approx(0.0, abs=1e-4) and pixel.item() == 0.0  # kornia: SSIM(x, x) = 1 - 2e-6
+    shifted, pixel = losses.texture_loss((image * sil + 0.1).clamp(0, 1), image, sil, ssim_weight=0.0)
+    assert pixel.item() > 0.05 and shifted.item() == pytest.approx(pixel.item())
+
+
+@pytest.mark.parametrize("name", ["uv", "grad", "contact", "texture"])
+def test_gradcheck_float64(name):
+    P, M = _maps(B=1, R=5, seed=3)
+    target = torch.rand_like(P)
+    fn = {"uv": lambda x: losses.uv_loss(x, target, M),
+          "grad": lambda x: losses.gradient_loss(x, target, M),
+          "contact": lambda x: losses.contact_loss(x[:, :1], target[:, :1], M),
+          "texture": lambda x: losses.texture_loss(x.clamp(0.01, 0.99), target, M, ssim_weight=1.0)[0]}[name]
+    x = (P * 0.8 + 0.1).requires_grad_(True)  # away from |.| kinks at 0 (random inputs, not equal to target)
+    assert torch.autograd.gradcheck(fn, (x,), eps=1e-6, atol=1e-5)
+
+
+def test_gradcheck_vertex_loss():
+    V = torch.rand(1, 4, 3, dtype=torch.float64)
+    x = (V + 0.3).requires_grad_(True)
+    assert torch.autograd.gradcheck(lambda v: losses.vertex_loss(v, V), (x,))
+
+
+def test_bad_shapes_name_the_argument():
+    P, M = _maps()
+    with pytest.raises(ValueError, match=r"target: expected shape \(2, 3, 6, 6\)"):
+        losses.uv_loss(P, P[:, :2], M)
+    with pytest.raises(ValueError, match="mask"):
+        losses.uv_loss(P, P, M[:, :, :3])

@@ -1,0 +1,106 @@
+"""RGB2UV: output shapes per configuration, option checks, local backbone weights, the decode path on exact maps."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from uvmodel.nets.rgb2uv import RGB2UV, RGB2UVConfig, load_backbone_weights
+from uvmodel.train.checkpoint import CheckpointError
+
+
+@pytest.mark.parametrize("backbone,S,R", [("resnet18", 64, 32), ("resnet18", 64, 64), ("resnet34", 64, 16),
+                                          ("resnet50", 64, 8)])
+def test_output_shapes(backbone, S, R):
+    torch.manual_seed(0)
+    net = RGB2UV(RGB2UVConfig(backbone, S, R, (16, 16, 8, 8, 8)))
+    out = net(torch.rand(2, 3, S, S), torch.tensor([[0.0, 0.1, 0.5], [0.2, -0.1, 0.4]]))
+    assert out.uv.shape == (2, 3, R, R) and out.contact_logits.shape == (2, 1, R, R)
+    assert out.texture.shape == (2, 3, R, R) and out.root_offset.shape == (2,)
+    assert float(out.texture.detach().min()) >= 0 and float(out.texture.detach().max()) <= 1
+
+
+@pytest.mark.parametrize("kwargs,message", [
+    (dict(backbone="vgg16"), "backbone: expected one of"),
+    (dict(root="wrist"), "root: expected one of"),
+    (dict(image_size=100), "image_size: expected a multiple of 32"),
+    (dict(image_size=64, uv_resolution=48), "uv_resolution: expected"),
+    (dict(image_size=64, uv_resolution=2), "uv_resolution: expected"),
+    (dict(image_size=64, uv_resolution=64, decoder_channels=(8, 8)), "decoder_channels: expected at least 5"),
+])
+def test_bad_options(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        RGB2UVConfig(**kwargs)
+
+
+def test_bad_input_shape_is_named():
+    net = RGB2UV(RGB2UVConfig("resnet18", 64, 16, (8, 8, 8)))
+    with pytest.raises(ValueError, match=r"image: expected shape \(B, 3, 64, 64\)"):
+        net(torch.rand(1, 3, 32, 32), torch.zeros(1, 3))
+
+
+def test_backbone_weights_from_a_local_file(tmp_path):
+    import torchvision
+
+    torch.manual_seed(1)
+    resnet = torchvision.models.resnet18(weights=None)
+    path = tmp_path / "resnet18.pth"
+    torch.save(resnet.state_dict(), path)
+    net = RGB2UV(RGB2UVConfig("resnet18", 64, 16, (8, 8, 8)))
+    unused = load_backbone_weights(net, path)
+    assert unused == ["fc.bias", "fc.weight"]
+    assert torch.equal(net.encoder.net.layer4[1].conv2.weight, resnet.layer4[1].conv2.weight)
+    torch.save(torchvision.models.resnet34(weights=None).state_dict(), tmp_path / "r34.pth")
+    with pytest.raises(ValueError, match="not a resnet18 state dict"):
+        load_backbone_weights(net, tmp_path / "r34.pth")
+
+
+def test_decode_of_exact_maps_gives_the_mesh_back():
+    """T^-1 of the ground-truth P (what a perfect network predicts) with the true wrist depth is the mesh,
+    to the UV representation's round-trip error at R = 64 (0.57 mm mean in reports/benchmarks.md)."""
+    from uvmodel.infer.decode import decode_hand
+    from uvmodel.uv import DataConfig, HandObjectDataset, SynthReader
+
+    ds = HandObjectDataset(SynthReader("assets/demo"), DataConfig(image_size=64, uv_resolution=64,
+                                                                  texture_target=False))
+    batch = torch.utils.data.default_collate([ds[i] for i in range(3)])
+    logits = torch.where(batch["M_con"] > 0.5, 20.0, -20.0)
+    hand = decode_hand(ds.mapper, batch["P"].double(), logits.double(), torch.zeros(3, dtype=torch.float64),
+                       batch["K"].double(), 64, "gt", batch["object_centre"].double(), batch["root_depth"].double())
+    err_mm = 1000 * (hand.verts - batch["verts"].double()).norm(dim=-1)
+    assert float(err_mm.mean()) < 1.5 and float(err_mm.max()) < 15
+    # contact read back from the exact mask: nearly every labelled vertex (thin triangles may miss texels)
+    agree = (hand.contact == batch["contact"]).double().mean()
+    assert float(agree) > 0.97
+    # "object" mode adds the regressed offset to the object centre's depth
+    off = batch["root_depth"].double() - batch["object_centre"][:, 2].double()
+    obj = decode_hand(ds.mapper, batch["P"].double(), logits.double(), off, batch["K"].double(), 64, "object",
+                      batch["object_centre"].double())
+    assert torch.allclose(obj.verts, hand.verts, atol=1e-7)
+    with pytest.raises(ValueError, match="root='gt' needs"):
+        decode_hand(ds.mapper, batch["P"], logits, off.float(), batch["K"], 64, "gt", batch["object_centre"])
+
+
+def test_checkpoint_that_would_run_code_is_refused(tmp_path):
+    """A pickle whose unpickling calls os.system: refused with a clear message, and the code never runs."""
+    import os
+
+    from uvmodel.infer.predict import load_rgb2uv
+
+    marker = tmp_path / "pwned"
+
+    class Payload:
+        def __reduce__(self):
+            return os.system, (f"touch {marker}",)
+
+    path = tmp_path / "evil.pt"
+    torch.save({"format": "uvgrasp-checkpoint-1", "model": Payload()}, path)
+    with pytest.raises(CheckpointError, match="refused"):
+        load_rgb2uv(path)
+    assert not marker.exists()
+    np.save(tmp_path / "x.npy", np.zeros(3))
+    with pytest.raises(CheckpointError, match="not a uvmodel checkpoint"):
+        load_rgb2uv(tmp_path / "x.npy")
+    with pytest.raises(CheckpointError, match="no such file"):
+        load_rgb2uv(tmp_path / "missing.pt")
