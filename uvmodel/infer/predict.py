@@ -73,10 +73,10 @@ def _stack(parts: list[dict], S: int) -> Prediction:
 
 
 @torch.no_grad()
-def predict_dataset(model, dataset, root: str, batch_size: int = 16, progress=None) -> tuple[list[str], list[str],
-                                                                                                np.ndarray, Prediction]:
+def predict_dataset(model, dataset, root: str, batch_size: int = 16, progress=None,
+                    indices: list[int] | None = None) -> tuple[list[str], list[str], np.ndarray, Prediction]:
     """Run ``model`` over a HandObjectDataset without augmentation (its crop camera is the source camera
-    moved in the image plane only, so its frame is the source camera's).
+    moved in the image plane only, so its frame is the source camera's); ``indices``: a subset.
 
     Returns (sample ids, object ids, object poses (N, 4, 4), Prediction). ``progress(n)`` after each batch.
     """
@@ -87,7 +87,8 @@ def predict_dataset(model, dataset, root: str, batch_size: int = 16, progress=No
     device = next(model.parameters()).device
     mapper = dataset.mapper.to(device)
     topology = load_topology(dataset.reader.hand_model)
-    loader = torch.utils.data.DataLoader(dataset, batch_size=batch_size, shuffle=False)
+    subset = dataset if indices is None else torch.utils.data.Subset(dataset, list(indices))
+    loader = torch.utils.data.DataLoader(subset, batch_size=batch_size, shuffle=False)
     ids, objects, poses, parts = [], [], [], []
     for batch in loader:
         parts.append(_decode_batch(model, mapper, topology, batch["image"].to(device), batch["K"].to(device),
@@ -121,7 +122,7 @@ def predict_images(model, images, K, object_id: list[str], object_pose, hand_box
     from uvmodel.uv.dataset import library_mesh
     from uvmodel.uv.mapper import UVMapper
 
-    images = torch.as_tensor(images)
+    images = torch.as_tensor(np.array(images) if isinstance(images, np.ndarray) else images)
     if images.dtype == torch.uint8:
         images = images.permute(0, 3, 1, 2).float() / 255.0
     B = images.shape[0]
