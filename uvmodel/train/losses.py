@@ -6,8 +6,8 @@ import torch
 
 from uvmodel.checks import check_shape
 
-__all__ = ["contact_loss", "gradient_loss", "masked_l1", "root_loss", "ssim_loss", "texture_loss", "uv_loss",
-           "vertex_loss"]
+__all__ = ["contact_loss", "gradient_loss", "kl_loss", "masked_l1", "penetration_loss", "root_loss", "ssim_loss",
+           "texture_loss", "uv_loss", "vertex_loss"]
 
 
 def _mean_over(mask: torch.Tensor, value: torch.Tensor) -> torch.Tensor:
@@ -119,3 +119,35 @@ def texture_loss(rendered: torch.Tensor, image: torch.Tensor, silhouette: torch.
     target = image * silhouette
     pixel = (target - rendered).abs().mean()
     return pixel + ssim_weight * ssim_loss(target, rendered), pixel
+
+
+def kl_loss(mu: torch.Tensor, logvar: torch.Tensor) -> torch.Tensor:
+    """L_KL = KL(N(mu, exp(logvar)) || N(0, I)), summed over the latent, mean over the batch.
+
+    Args:
+        mu, logvar: (B, Z) float.
+    """
+    check_shape("mu", mu, ("B", "Z"))
+    check_shape("logvar", logvar, tuple(mu.shape))
+    return (0.5 * (mu.pow(2) + logvar.exp() - 1.0 - logvar).sum(dim=1)).mean()
+
+
+def penetration_loss(sdf_values: torch.Tensor, region: torch.Tensor | None = None) -> torch.Tensor:
+    """L_pene = mean over the hand vertices inside the object of their distance to its surface (metres).
+
+    Per sample the mean over its inside vertices (0 when none is inside), then the mean over the batch.
+
+    Args:
+        sdf_values: (B, V) float, metres, the object's signed distance at each hand vertex (negative inside;
+            e.g. ``uvmodel.data.sdf.sdf_lookup`` of the vertices in the object's frame).
+        region: optional (B, V) bool: only these vertices are tested (the contact region read from the
+            predicted contact mask, which is what makes the paper's inside test cheap).
+    """
+    check_shape("sdf_values", sdf_values, ("B", "V"))
+    depth = (-sdf_values).clamp(min=0.0)
+    inside = sdf_values < 0
+    if region is not None:
+        check_shape("region", region, tuple(sdf_values.shape))
+        inside = inside & region
+    w = inside.to(depth.dtype)
+    return ((depth * w).sum(dim=1) / w.sum(dim=1).clamp(min=1.0)).mean()

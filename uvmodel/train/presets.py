@@ -32,11 +32,12 @@ _RGB2UV = {
     "paper": Preset("paper", RGB2UVConfig("resnet50", 256, 256, (256, 128, 64, 32, 32)),
                     TrainConfig(epochs=80, batch_size=64, lr=1e-4, milestones=(20, 40, 60)), AugmentConfig()),
     "cpu": Preset("cpu", RGB2UVConfig("resnet18", 64, 32, (96, 64, 32, 32)),
-                  TrainConfig(epochs=12, batch_size=16, lr=1e-3, milestones=(9,), checkpoint_every=50),
+                  TrainConfig(epochs=20, batch_size=16, lr=1e-3, milestones=(15,), checkpoint_every=50),
                   AugmentConfig(scale=(0.9, 1.1), rotation_rad=0.3, shift=0.05),
-                  # L_texture at the paper's weight 10 was 97 % of the loss here and the map did not learn
-                  # in 2 epochs (val MPJPE 8.9 cm root-relative); 1 keeps it at about a third
-                  LossWeights(texture=1.0)),
+                  # L_texture (about 3: 1 - SSIM is about 0.3 times 10) at the paper's weight 10 was 97 % of
+                  # the loss, at weight 1 still 88 %, and the map did not learn (val MPJPE 7-9 cm root-relative
+                  # after 2-4 epochs); at 0.1 it is about as large as the other terms together
+                  LossWeights(texture=0.1)),
     "tiny": Preset("tiny", RGB2UVConfig("resnet18", 64, 16, (16, 16, 8)),
                    TrainConfig(epochs=2, batch_size=4, lr=1e-3, steps_per_epoch=3, checkpoint_every=2), None),
 }

@@ -1,0 +1,84 @@
+"""GraspVAE / Hand Only modules and the KL and penetration losses (GraspVAE issue, first part)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from uvmodel.nets.graspvae import GraspVAE, GraspVAEConfig, PointNet
+from uvmodel.train import losses
+
+
+@pytest.mark.parametrize("R,conditioned,with_contact", [(32, True, False), (64, False, True), (16, True, True)])
+def test_shapes(R, conditioned, with_contact):
+    torch.manual_seed(0)
+    cfg = GraspVAEConfig(uv_resolution=R, latent=16, conditioned=conditioned, with_contact=with_contact,
+                         decoder_channels=(16, 8, 8, 8))
+    net = GraspVAE(cfg)
+    maps = torch.rand(2, cfg.in_channels, R, R)
+    pts = torch.rand(2, 50, 3) * 0.1 if conditioned else None
+    out = net(maps, pts)
+    assert out.uv.shape == (2, 3, R, R) and out.mu.shape == (2, 16) and out.z.shape == (2, 16)
+    det = net(maps, pts, sample=False)
+    assert torch.equal(det.z, det.mu)
+    if conditioned:
+        with pytest.raises(ValueError, match="needs the object's points"):
+            net(maps, None)
+    else:
+        assert net.pointnet is None
+
+
+def test_pointnet_is_order_invariant():
+    torch.manual_seed(0)
+    net = PointNet(32)
+    pts = torch.rand(1, 40, 3)
+    perm = pts[:, torch.randperm(40)]
+    assert torch.allclose(net(pts), net(perm), atol=1e-6)
+
+
+def test_bad_options_and_shapes():
+    with pytest.raises(ValueError, match="multiple of 8"):
+        GraspVAEConfig(uv_resolution=30)
+    net = GraspVAE(GraspVAEConfig(uv_resolution=16, latent=8, conditioned=False, decoder_channels=(8, 8, 8, 8)))
+    with pytest.raises(ValueError, match=r"maps: expected shape \(B, 4, 16, 16\)"):
+        net(torch.rand(1, 3, 16, 16))
+
+
+def test_kl_loss_known_values_and_gradcheck():
+    mu = torch.zeros(3, 4, dtype=torch.float64)
+    assert losses.kl_loss(mu, torch.zeros_like(mu)).item() == 0.0
+    assert losses.kl_loss(mu + 1.0, torch.zeros_like(mu)).item() == pytest.approx(0.5 * 4)
+    x = torch.rand(2, 3, dtype=torch.float64, requires_grad=True)
+    assert torch.autograd.gradcheck(lambda m: losses.kl_loss(m, m * 0.3), (x,))
+
+
+def test_penetration_loss_mean_inside_depth_and_region():
+    sdf = torch.tensor([[-0.002, -0.004, 0.01, 0.0], [0.01, 0.02, 0.03, 0.04]], dtype=torch.float64)
+    # sample 0: inside vertices at 2 and 4 mm -> 3 mm; sample 1: none inside -> 0
+    assert losses.penetration_loss(sdf).item() == pytest.approx(0.5 * 0.003)
+    region = torch.tensor([[True, False, True, True], [True] * 4])
+    assert losses.penetration_loss(sdf, region).item() == pytest.approx(0.5 * 0.002)
+    x = (sdf - 0.001).requires_grad_(True)  # no value exactly at 0 (the kink)
+    assert torch.autograd.gradcheck(lambda s: losses.penetration_loss(s), (x,))
+
+
+def test_penetration_loss_from_the_sdf_grid_agrees_with_graspeval_pd():
+    """The SDF grid lookup (what L_pene differentiates) against graspeval's exact depth on the same meshes:
+    the deepest inside vertex's depth agrees with graspeval's PD within the grid's interpolation error."""
+    from graspeval.assets.objects import ObjectLibrary
+    from graspeval.metrics import ObjectGeometry, penetration_depth
+    from uvmodel.data.sdf import SDFConfig, compute_sdf_grid, sdf_lookup
+
+    obj = ObjectLibrary().get("061_foam_brick")
+    centre = obj.vertices.mean(axis=0)
+    grid = compute_sdf_grid(obj.vertices, obj.faces, SDFConfig(resolution=48, n_surface_samples=20_000))
+    rng = np.random.default_rng(0)
+    # points around the brick's centre: some inside at various depths, some outside
+    pts = centre + rng.uniform(-0.05, 0.05, size=(200, 3))
+    values = sdf_lookup(grid.to_torch(torch.float64), torch.as_tensor(pts[None]))[0]
+    inside = (values < 0).numpy()
+    assert 20 < inside.sum() < 190
+    pd_m, exact_inside = penetration_depth(pts, ObjectGeometry(obj.vertices, obj.faces))
+    assert np.mean(exact_inside == inside) > 0.97  # the grid's inside test matches graspeval's winding number
+    assert float(np.max(-values.numpy())) == pytest.approx(pd_m, abs=2e-3)  # deepest vertex: PD
