@@ -83,8 +83,8 @@ def evaluate_cmd(pred: Path = typer.Argument(..., help="Prediction file (schema 
                  workers: int = typer.Option(1, "--workers", min=1, help="Worker processes."),
                  skip_invalid: bool = typer.Option(False, "--skip-invalid", help="Evaluate the valid samples; list the others in metrics.json."),
                  no_sim: bool = typer.Option(False, "--no-sim", help="Skip the simulation (SD)."),
-                 pd_mode: str = typer.Option("default", "--pd-mode", help="default | ray-parity | cpf"),
-                 siv_mode: str = typer.Option("solid", "--siv-mode", help="solid | legacy-surface"),
+                 pd_mode: str = typer.Option("default", "--pd-mode", help="default | grasptta | cpf (published ray test, artefacts included; see README)"),
+                 siv_mode: str = typer.Option("solid", "--siv-mode", help="solid | legacy-surface (GraspTTA surface voxels, posed object, open hand)"),
                  siv_exact: bool = typer.Option(False, "--siv-exact", help="Also siv_exact_cm3: exact intersection volume by mesh booleans (watertight objects)."),
                  no_progress: bool = typer.Option(False, "--no-progress", help="No progress bar.")) -> None:
     """Score predictions: PD, SIV, contact (and SD); with --gt also MPJPE, MPVPE, F-scores, AUC."""

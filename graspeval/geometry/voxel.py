@@ -8,7 +8,7 @@ import numpy as np
 
 from graspeval.geometry.inside import _check_mesh, line_hits, winding_number
 
-__all__ = ["SolidVoxels", "count_inside", "inside_on_columns", "solid_voxelize", "surface_voxel_points"]
+__all__ = ["SolidVoxels", "count_inside", "inside_on_columns", "pose_points", "solid_voxelize", "surface_voxel_points"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -132,8 +132,29 @@ def count_inside(voxels: SolidVoxels, vertices: np.ndarray, faces: np.ndarray) -
     return int((inside & occ[keep]).sum())
 
 
+def pose_points(points: np.ndarray, pose: np.ndarray) -> np.ndarray:
+    """Points of a model frame in the camera frame: ``points @ R.T + t``.
+
+    Args:
+        points: (M, 3) float, metres, model frame.
+        pose: (4, 4) float, model frame -> camera frame.
+
+    Returns:
+        (M, 3) float64, metres, camera frame.
+    """
+    pose = np.asarray(pose, dtype=np.float64)
+    if pose.shape != (4, 4):
+        raise ValueError(f"pose: expected shape (4, 4), got {pose.shape}")
+    return np.asarray(points, dtype=np.float64) @ pose[:3, :3].T + pose[:3, 3]
+
+
 def surface_voxel_points(vertices: np.ndarray, faces: np.ndarray, pitch_m: float = 0.005) -> np.ndarray:
-    """Centres of trimesh's surface voxels, ``Trimesh.voxelized(pitch).points`` (obman, GraspTTA).
+    """Centres of trimesh's surface voxels, ``trimesh.Trimesh(vertices, faces).voxelized(pitch).points``
+    as obman and GraspTTA compute them (the mesh subdivided until every edge is under pitch / 2, its
+    vertices rounded to a grid whose voxel centres are integer multiples of the pitch).
+
+    The grid is fixed in the frame of ``vertices``, so the answer depends on the frame: the
+    published code voxelised the object posed in the camera frame, once per sample.
 
     Args:
         vertices: (V, 3) float, metres.
@@ -141,10 +162,12 @@ def surface_voxel_points(vertices: np.ndarray, faces: np.ndarray, pitch_m: float
         pitch_m: voxel edge, metres.
 
     Returns:
-        (P, 3) float64, metres.
+        (P, 3) float64, metres, in the frame of ``vertices``.
     """
     import trimesh
 
     vertices, faces = _check_mesh(vertices, faces)
-    mesh = trimesh.Trimesh(vertices, faces, process=False)
+    if not pitch_m > 0:
+        raise ValueError(f"pitch_m: expected > 0, got {pitch_m}")
+    mesh = trimesh.Trimesh(vertices, faces)  # processed (duplicate vertices merged) as the reference's
     return np.asarray(mesh.voxelized(pitch=pitch_m).points, dtype=np.float64)

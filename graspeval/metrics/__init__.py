@@ -2,13 +2,16 @@
 
 from graspeval.metrics.contact import contact_iou, contact_ratio, contact_vertices, in_contact
 from graspeval.metrics.penetration import (
+    MODE_NOTES,
     PD_MODES,
     SIV_MODES,
     HandObjectMetrics,
     ObjectGeometry,
     PenetrationConfig,
+    PenetrationDepth,
     hand_object_metrics,
     penetration_depth,
+    penetration_depth_details,
     siv_exact,
     siv_legacy_surface,
     siv_solid,
@@ -17,11 +20,13 @@ from graspeval.metrics.pose import ALIGNMENTS, align, auc_pck, fscore, mpjpe, mp
 
 __all__ = [
     "ALIGNMENTS",
+    "MODE_NOTES",
     "PD_MODES",
     "SIV_MODES",
     "HandObjectMetrics",
     "ObjectGeometry",
     "PenetrationConfig",
+    "PenetrationDepth",
     "align",
     "auc_pck",
     "contact_iou",
@@ -34,6 +39,7 @@ __all__ = [
     "mpvpe",
     "pck_curve",
     "penetration_depth",
+    "penetration_depth_details",
     "point_errors",
     "siv_exact",
     "siv_legacy_surface",

@@ -36,6 +36,10 @@ ERR_GATE_SYNTAX = ("--fail-on {text!r}: expected METRIC:+X (absolute, in the met
 ERR_GATE_METRIC = "--fail-on {text!r}: unknown metric {metric!r}; known: {known}"
 ERR_GATE_MISSING = "--fail-on {rule}: cannot check run {run!r}: {which} has no {metric} ({why})"
 ERR_MISMATCH = ("runs are not comparable (pass --allow-mismatch to compare them anyway):\n  {problems}")
+ERR_PENETRATION_MODE = ("{run}: penetration mode {kind}_mode {value} but {base} has {base_value} (a published "
+                        "mode reproduces published code, artefacts included: its numbers are not the default's)")
+PENETRATION_MODE_KEYS = ("pd_mode", "siv_mode")  # checked first, with their own message
+_DEFAULT_MODES = {"pd_mode": "default", "siv_mode": "solid"}  # runs written before the keys existed
 _GATE_RE = re.compile(r"^\s*([a-z0-9_]+)\s*:\s*\+?\s*([0-9]*\.?[0-9]+(?:[eE][-+]?[0-9]+)?)\s*(%?)\s*$")
 _EDGE_REL_TOL = 1e-9  # a change equal to the limit up to float rounding passes the gate
 # Below this (report units) a baseline is float noise (aligned errors of a perfect run are ~1e-10 cm):
@@ -135,7 +139,14 @@ def find_mismatches(runs: Sequence[RunData], names: Sequence[str], baseline: int
         if base_gt and gt and gt != base_gt:
             problems.append(f"{names[i]}: evaluated against a different ground-truth file than {names[baseline]}")
         proto = _protocol_view(run)
+        for key in PENETRATION_MODE_KEYS:
+            value, base_value = proto.get(key, _DEFAULT_MODES[key]), base_proto.get(key, _DEFAULT_MODES[key])
+            if value != base_value:
+                problems.append(ERR_PENETRATION_MODE.format(run=names[i], kind=key[:-5], value=json.dumps(value),
+                                                            base=names[baseline], base_value=json.dumps(base_value)))
         for key in sorted(set(proto) | set(base_proto)):
+            if key in PENETRATION_MODE_KEYS:
+                continue
             if proto.get(key) != base_proto.get(key):
                 problems.append(f"{names[i]}: protocol {key} = {json.dumps(proto.get(key))}, "
                                 f"{names[baseline]} has {json.dumps(base_proto.get(key))}")

@@ -17,6 +17,7 @@ __all__ = [
     "METRIC_KEYS",
     "SAMPLE_COLUMNS",
     "aggregate",
+    "penetration_modes",
     "per_sample_rows",
     "write_metrics",
 ]
@@ -36,10 +37,13 @@ _MEANS = {
     "siv_exact_cm3": ("siv_exact_m3", 1e6),
     "contact_iou": ("contact_iou", 1.0), "sd_cm": ("sd_cm", 1.0), "sd_mujoco_cm": ("sd_mujoco_cm", 1.0),
 }
+# per-sample columns of the published penetration modes (empty in the default modes)
+_ARTEFACT_COLUMNS = {"pd_exact_test_mm": ("pd_exact_test_m", 1000.0), "siv_solid_cm3": ("siv_solid_m3", 1e6)}
+_LISTED_IDS = 50  # sample ids listed per artefact in metrics.json (the count is always complete)
 SAMPLE_COLUMNS = ("sample_id", "object_id", "status", "error", "mpjpe_cm", "mpvpe_cm", "rr_mpjpe_cm",
                   "rr_mpvpe_cm", "pa_mpjpe_cm", "pa_mpvpe_cm", "f5", "f15", "pd_mm", "siv_cm3",
                   "siv_exact_cm3", "in_contact", "contact_iou", "n_inside", "sd_cm", "sd_mujoco_cm", "sd_convex_hand_cm",
-                  "sim_error")
+                  "sim_error", "pd_exact_test_mm", "n_inside_unconfirmed", "cutoff_skipped_share", "siv_solid_cm3")
 AUC_ZERO_M = 1e-12  # joint errors below this (float noise of the alignment, ~1e-16 m) count as exactly 0
 STABLE_THRESHOLD_CM = 2.0  # PROTOCOLS.md: the engines agree when both are below or both above
 
@@ -99,13 +103,58 @@ def per_sample_rows(results: Sequence[Any], object_ids: Mapping[str, str]) -> li
         row: dict[str, Any] = {"sample_id": r.sample_id, "object_id": object_ids.get(r.sample_id, ""),
                                "status": r.status, "error": r.error or ""}
         for key in SAMPLE_COLUMNS[4:]:
-            src, factor = _MEANS.get(key, (key, None))
+            src, factor = _MEANS.get(key) or _ARTEFACT_COLUMNS.get(key) or (key, None)
             value = m.get(src)
             if value is not None and factor is not None:
                 value = float(value) * factor
             row[key] = "" if value is None else value
         rows.append(row)
     return rows
+
+
+def _ids_where(ok: Sequence[Mapping[str, Any]], test) -> dict[str, Any]:
+    ids = [m["sample_id"] for m in ok if test(m)]
+    return {"n": len(ids), "sample_ids": ids[:_LISTED_IDS], "listed": min(len(ids), _LISTED_IDS)}
+
+
+def penetration_modes(ok: Sequence[Mapping[str, Any]], protocol: Mapping[str, Any]) -> dict[str, Any]:
+    """What the run's PD and SIV modes reproduce, their known artefact, and the artefact as measured on
+    this run (published modes only).
+
+    Args:
+        ok: per-sample metrics of the samples evaluated without error, each with its ``sample_id``.
+        protocol: the run's protocol (``pd_mode``, ``siv_mode``).
+
+    Returns:
+        {"pd": {...}, "siv": {...}}, each with mode, reproduces, artefact and measured (None in the
+        default modes). PD measured: cutoff_skipped_share mean and max (share of the object's
+        triangles the published cutoff skips, per sample), the samples with inside vertices the
+        exact test does not confirm and those whose PD it does not confirm (count and ids), and the
+        mean PD by the exact test. SIV measured: the mean solid SIV of the same samples.
+    """
+    from graspeval.metrics.penetration import MODE_NOTES, PD_CONFIRM_TOL_M
+
+    pd_mode, siv_mode = protocol.get("pd_mode", "default"), protocol.get("siv_mode", "solid")
+    out: dict[str, Any] = {"pd": {"mode": pd_mode, **MODE_NOTES.get(f"pd:{pd_mode}", {}), "measured": None},
+                           "siv": {"mode": siv_mode, **MODE_NOTES.get(f"siv:{siv_mode}", {}), "measured": None}}
+    rows = [m for m in ok if m.get("pd_exact_test_m") is not None]
+    if rows:
+        share = _values(rows, "cutoff_skipped_share")
+        out["pd"]["measured"] = {
+            "n_samples": len(rows),
+            "cutoff_skipped_share_mean": float(share.mean()), "cutoff_skipped_share_max": float(share.max()),
+            "inside_unconfirmed": _ids_where(rows, lambda m: m["n_inside_unconfirmed"] > 0),
+            "n_inside_vertices_unconfirmed": int(_values(rows, "n_inside_unconfirmed").sum()),
+            "inside_missed": _ids_where(rows, lambda m: m["n_inside_missed"] > 0),
+            "pd_unconfirmed": _ids_where(rows, lambda m: abs(m["pd_m"] - m["pd_exact_test_m"]) > PD_CONFIRM_TOL_M),
+            "pd_mm": _mean(_values(rows, "pd_m"), 1000.0),
+            "pd_exact_test_mm": _mean(_values(rows, "pd_exact_test_m"), 1000.0),
+        }
+    rows = [m for m in ok if m.get("siv_solid_m3") is not None]
+    if rows:
+        out["siv"]["measured"] = {"n_samples": len(rows), "siv_cm3": _mean(_values(rows, "siv_m3"), 1e6),
+                                  "siv_solid_cm3": _mean(_values(rows, "siv_solid_m3"), 1e6)}
+    return out
 
 
 def _versions() -> dict[str, str]:
@@ -151,6 +200,8 @@ def write_metrics(out_dir: str | Path, results: Sequence[Any], object_ids: Mappi
     doc |= aggregate(ok, threshold)
     doc["sd_crosscheck"] = crosscheck_summary(
         [{"sample_id": r.sample_id, **r.metrics} for r in results if r.status == "ok"], threshold)
+    doc["penetration_modes"] = penetration_modes(
+        [{"sample_id": r.sample_id, **r.metrics} for r in results if r.status == "ok"], protocol)
     doc["protocol"] = dict(protocol)
     doc["invalid"] = [dict(i) for i in invalid]
     doc["failed"] = [{"sample_id": r.sample_id, "error": r.error} for r in results if r.status != "ok"]

@@ -12,7 +12,7 @@ from graspeval.report.crosscheck_section import BENCHMARKS_PATH, crosscheck_bloc
 from graspeval.report.markdown import Block, Bullets, Figure, Gallery, Heading, Paragraph, Table, fmt_value
 from graspeval.report.rundir import METRIC_BY_KEY, METRICS, RunData, load_run
 
-__all__ = ["HEADLINE", "build_run_report", "write_report"]
+__all__ = ["HEADLINE", "build_run_report", "penetration_note", "write_report"]
 
 # The paper's table first (MPJPE/MPVPE cm, PD mm, SIV cm^3, SD cm), then contact and accuracy scores.
 HEADLINE = ("mpjpe_cm", "mpvpe_cm", "pd_mm", "siv_cm3", "sd_cm", "contact_ratio", "contact_iou", "f5", "f15", "auc")
@@ -40,6 +40,49 @@ def _cell(key: str, run: RunData) -> str:
     if key == "sd_cm" and run.metrics.get("sd_std_cm") is not None:
         return f"{value:{spec.fmt}} ± {run.metrics['sd_std_cm']:{spec.fmt}}"
     return fmt_value(value, spec.fmt)
+
+
+def _pct(x: float) -> str:
+    return f"{100 * x:.1f} %"
+
+
+def _ids(entry: Mapping[str, Any]) -> str:
+    shown = ", ".join(entry["sample_ids"][:12])
+    more = entry["n"] - min(entry["n"], 12)
+    return f"{entry['n']}" + (f" ({shown}{f' and {more} more' if more else ''})" if entry["n"] else "")
+
+
+def _pd_measured(m: Mapping[str, Any]) -> str:
+    return (f"Measured on this run: the cutoff skips {_pct(m['cutoff_skipped_share_mean'])} of the object's "
+            f"triangles on average (at most {_pct(m['cutoff_skipped_share_max'])}); samples with inside vertices "
+            f"the exact test does not confirm: {_ids(m['inside_unconfirmed'])} of {m['n_samples']} "
+            f"({m['n_inside_vertices_unconfirmed']} vertices); samples whose PD it does not confirm: "
+            f"{_ids(m['pd_unconfirmed'])}; PD {m['pd_mm']:.2f} mm here, {m['pd_exact_test_mm']:.2f} mm with the "
+            f"exact inside test")
+
+
+def penetration_note(run: RunData) -> list[Block]:
+    """Top-of-report note of a run in a published penetration mode: what it reproduces, its artefact,
+    and the artefact as measured on the run (``metrics.json`` ``penetration_modes``)."""
+    modes = run.metrics.get("penetration_modes") or {}
+    pd, siv = modes.get("pd") or {}, modes.get("siv") or {}
+    if pd.get("mode", "default") == "default" and siv.get("mode", "solid") == "solid":
+        return []
+    lines = []
+    if pd.get("mode", "default") != "default":
+        line = f"PD mode {pd['mode']}: reproduces {pd.get('reproduces')}. Artefact: {pd.get('artefact')}."
+        if pd.get("measured"):
+            line += " " + _pd_measured(pd["measured"]) + "."
+        lines.append(line)
+    if siv.get("mode", "solid") != "solid":
+        line = f"SIV mode {siv['mode']}: reproduces {siv.get('reproduces')}. Artefact: {siv.get('artefact')}."
+        if siv.get("measured"):
+            m = siv["measured"]
+            line += f" Measured on this run: SIV {m['siv_cm3']:.3f} cm^3, {m['siv_solid_cm3']:.3f} cm^3 solid."
+        lines.append(line)
+    return [Heading("Published penetration modes", 2),
+            Paragraph("This run reproduces published code, artefacts included; the default modes measure "
+                      "what these numbers mean to measure.", note=True), Bullets(tuple(lines))]
 
 
 def _summary(run: RunData) -> list[Block]:
@@ -178,13 +221,13 @@ def _problems(run: RunData) -> list[Block]:
 
 
 def build_run_report(run: RunData, k_worst: int = 8, benchmarks_path: str | Path = BENCHMARKS_PATH) -> list[Block]:
-    """The report's blocks: screening note (convex-hand runs), summary, headline, per object, plots,
-    worst samples, simulation cross-check, problems, protocol.
+    """The report's blocks: published-penetration-mode note, screening note (convex-hand runs), summary,
+    headline, per object, plots, worst samples, simulation cross-check, problems, protocol.
 
     benchmarks_path: reports/benchmarks.md, whose convex-vs-protocol study a screening run's note quotes.
     """
-    return ([Heading(f"graspeval report: {run.name}", 1)] + screening_note(run, benchmarks_path) + _summary(run)
-            + _headline(run) + _per_object(run) + _distributions(run) + _worst(run, k_worst)
+    return ([Heading(f"graspeval report: {run.name}", 1)] + penetration_note(run)
+            + screening_note(run, benchmarks_path) + _summary(run) + _headline(run) + _per_object(run) + _distributions(run) + _worst(run, k_worst)
             + crosscheck_blocks(run, k_worst) + _problems(run) + _protocol(run))
 
 

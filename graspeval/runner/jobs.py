@@ -157,7 +157,8 @@ def _metrics(spec: WorkerSpec, job: SampleJob) -> dict[str, Any]:
     model, geom = _object(spec.objects_dir, job.object_id)
     if not spec.geometry_metrics:
         return _simulate(spec, job, model)
-    hom = hand_object_metrics(job.hand_verts, spec.hand_faces_closed, geom, spec.penetration, job.object_pose)
+    hom = hand_object_metrics(job.hand_verts, spec.hand_faces_closed, geom, spec.penetration, job.object_pose,
+                             spec.hand_faces)
     out: dict[str, Any] = dict(hom.scalars())
     out["n_contact_vertices"] = int(hom.contact_vertices.sum())
     iou = None

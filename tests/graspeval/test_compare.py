@@ -141,12 +141,18 @@ def test_mismatched_runs_are_refused_unless_allowed(tmp_path):
     base = _run(tmp_path / "base", [1.0, 2.0])
     other_ids = _run(tmp_path / "ids", [1.0, 2.0], ids=["s0", "x7"])
     other_protocol = _run(tmp_path / "proto", [1.0, 2.0], protocol={**PROTOCOL, "pd_mode": "cpf"})
+    legacy_siv = _run(tmp_path / "legacy", [1.0, 2.0], protocol={**PROTOCOL, "siv_mode": "legacy-surface"})
+    no_keys = _run(tmp_path / "old", [1.0, 2.0], protocol={k: v for k, v in PROTOCOL.items() if not k.endswith("_mode")})
     same_but_mano = _run(tmp_path / "mano", [1.0, 2.0], protocol={**PROTOCOL, "hand_model": "mano-right"})
     r = _compare(base, other_ids, "--out", tmp_path / "c1")
     assert r.exit_code == 2 and "other samples" in r.output and "x7" in r.output and "--allow-mismatch" in r.output
     assert not (tmp_path / "c1").exists()
     r = _compare(base, other_protocol, "--out", tmp_path / "c2")
-    assert r.exit_code == 2 and "protocol pd_mode" in r.output and '"cpf"' in r.output
+    assert r.exit_code == 2 and "penetration mode pd_mode" in r.output and '"cpf"' in r.output
+    assert "protocol pd_mode" not in r.output  # said once, by the penetration-mode check
+    r = _compare(base, legacy_siv, "--out", tmp_path / "c5")
+    assert r.exit_code == 2 and "penetration mode siv_mode" in r.output and '"legacy-surface"' in r.output
+    assert _compare(base, no_keys, "--out", tmp_path / "c6").exit_code == 0  # a run from before the keys: default
     assert _compare(base, same_but_mano, "--out", tmp_path / "c3").exit_code == 0  # the input, not the protocol
     r = _compare(base, other_ids, other_protocol, "--out", tmp_path / "c4", "--allow-mismatch")
     assert r.exit_code == 0, r.output

@@ -22,7 +22,7 @@ GAPS = np.array([0.010, 0.002, -0.004, -0.008, 0.003])
 KEYS = {"schema", "n_samples", "n_ok", "n_invalid", "n_sim_failed", "mpjpe_cm", "mpvpe_cm", "rr_mpjpe_cm",
         "rr_mpvpe_cm", "pa_mpjpe_cm", "pa_mpvpe_cm", "f5", "f15", "auc", "pd_mm", "siv_cm3",
         "siv_exact_cm3", "contact_ratio", "contact_iou", "sd_cm", "sd_std_cm", "sd_mujoco_cm", "sd_engine_agreement",
-        "sd_crosscheck", "protocol", "invalid", "failed", "versions"}
+        "sd_crosscheck", "penetration_modes", "protocol", "invalid", "failed", "versions"}
 ACCURACY = ("mpjpe_cm", "mpvpe_cm", "rr_mpjpe_cm", "rr_mpvpe_cm", "pa_mpjpe_cm", "pa_mpvpe_cm", "f5", "f15", "auc")
 runner = CliRunner()
 
@@ -115,6 +115,33 @@ def test_plausibility_only_leaves_accuracy_null(files, tmp_path):
     assert all(doc[k] is None for k in ACCURACY + ("contact_iou",))
     assert doc["pd_mm"] is not None and doc["protocol"]["pd_mode"] == "cpf"
     assert doc["protocol"]["simulation_status"] == "disabled (--no-sim)"
+
+
+def test_published_modes_carry_their_artefact(files, tmp_path):
+    r = _run(files["gt"], "--out", tmp_path, "--no-sim", "--pd-mode", "grasptta", "--siv-mode", "legacy-surface")
+    assert r.exit_code == 0, r.output
+    doc = _load(tmp_path)
+    pd, siv = doc["penetration_modes"]["pd"], doc["penetration_modes"]["siv"]
+    assert pd["mode"] == "grasptta" and "batch_mesh_contains_points" in pd["reproduces"] and "1e-7" in pd["artefact"]
+    m = pd["measured"]
+    assert m["n_samples"] == 5 and 0.0 <= m["cutoff_skipped_share_mean"] <= m["cutoff_skipped_share_max"] <= 1.0
+    rows = {r["sample_id"]: r for r in csv.DictReader((tmp_path / "per_sample.csv").open())}
+    unconfirmed = [s for s, r in rows.items() if int(r["n_inside_unconfirmed"]) > 0]
+    assert m["inside_unconfirmed"]["n"] == len(unconfirmed) and m["inside_unconfirmed"]["sample_ids"] == unconfirmed
+    assert m["pd_mm"] == pytest.approx(doc["pd_mm"])
+    assert m["pd_exact_test_mm"] == pytest.approx(np.mean([float(r["pd_exact_test_mm"]) for r in rows.values()]))
+    assert siv["mode"] == "legacy-surface" and siv["measured"]["siv_cm3"] == pytest.approx(doc["siv_cm3"])
+    # the two deepest samples penetrate 4 and 8 mm: the published test sees them on this block too
+    assert [float(rows[f"s{i}"]["pd_mm"]) > 0 for i in range(5)] == [False, False, True, True, False]
+    report = (tmp_path / "report.md").read_text()
+    top = report[: report.index("## Headline")]
+    assert "PD mode grasptta" in top and "the cutoff skips" in top and "SIV mode legacy-surface" in top
+    plain = tmp_path / "plain"
+    assert _run(files["gt"], "--out", plain, "--no-sim").exit_code == 0
+    assert _load(plain)["penetration_modes"]["pd"]["measured"] is None
+    assert "Published penetration modes" not in (plain / "report.md").read_text()
+    r = _run(files["gt"], "--out", tmp_path / "old", "--no-sim", "--pd-mode", "ray-parity")
+    assert r.exit_code == 2 and "use 'grasptta'" in r.output and "Traceback" not in r.output
 
 
 def test_siv_exact_is_offered_and_agrees_with_the_solid_estimate(files, tmp_path):

@@ -7,12 +7,15 @@ from scipy.spatial.transform import Rotation
 
 from graspeval.geometry.distance import build_surface_index, surface_distance, vertex_distance
 from graspeval.geometry.inside import winding_number_exact
-from graspeval.geometry.voxel import solid_voxelize
+from graspeval.geometry.reference_inside import trimesh_ray_contains
+from graspeval.geometry.voxel import pose_points, solid_voxelize, surface_voxel_points
 from graspeval.metrics.penetration import (
+    PD_MODES,
     ObjectGeometry,
     PenetrationConfig,
     hand_object_metrics,
     penetration_depth,
+    penetration_depth_details,
     siv_exact,
     siv_legacy_surface,
     siv_solid,
@@ -79,17 +82,53 @@ def test_solid_voxels_match_slow_winding():
     np.testing.assert_allclose(vox.pitch * 12, np.ptp(torus.vertices, axis=0))
 
 
+def _pose():
+    pose = np.eye(4)
+    pose[:3, :3], pose[:3, 3] = Rotation.from_euler("xyz", [0.3, -1.0, 2.0]).as_matrix(), [0.1, -0.2, 0.5]
+    return pose
+
+
+@pytest.mark.parametrize("posed", [False, True])
 @pytest.mark.parametrize("depth", [0.004, 0.01, 0.02])
-def test_pd_sphere_in_box_is_exact(box, depth):
+def test_pd_sphere_in_box_is_exact_in_every_mode(box, depth, posed):
     mesh, obj = box
     v, _ = _sphere_pushed(depth)
-    for mode in ("default", "ray-parity"):
-        pd, inside = penetration_depth(v, obj, mode)
-        assert pd == pytest.approx(depth, abs=1e-12)
-        assert (inside == (v[:, 2] < HALF)).all()
-    pd_cpf, _ = penetration_depth(v, obj, "cpf")  # nearest box vertex is a corner
-    assert pd_cpf == pytest.approx(np.sqrt(2 * HALF**2 + depth**2), abs=1e-12)
-    assert penetration_depth(v + [0, 0, 2 * depth], obj)[0] == 0.0
+    pose = _pose() if posed else None
+    cam = v @ pose[:3, :3].T + pose[:3, 3] if posed else v
+    for mode in PD_MODES:
+        d = penetration_depth_details(cam, obj, mode, pose)
+        # the box's 12 triangles are large: the published ray test is right here, so every mode is exact
+        assert (d.inside == (v[:, 2] < HALF)).all() and (d.inside == d.inside_exact).all()
+        if mode == "cpf":  # nearest box vertex is a corner
+            assert d.pd_m == pytest.approx(np.sqrt(2 * HALF**2 + depth**2), abs=1e-7)
+        else:  # inputs are rounded to float32 by the published test only; distances stay exact
+            assert d.pd_m == pytest.approx(depth, abs=1e-12)
+        if mode != "default":
+            assert d.pd_confirmed and d.n_unconfirmed == 0 and d.n_missed == 0 and d.skipped_share == 0.0
+            assert set(d.scalars()) == {"pd_exact_test_m", "n_inside_unconfirmed", "n_inside_missed",
+                                        "cutoff_skipped_share"}
+        assert penetration_depth(cam + pose[:3, 2] * 2 * depth if posed else v + [0, 0, 2 * depth], obj, mode,
+                                 pose)[0] == 0.0
+
+
+def test_pd_grasptta_reports_its_leak():
+    """A 1 cm box whose top face is a fine grid (triangles under the published cutoff): a hand vertex
+    below the box counts as inside for the published test, not for the exact one."""
+    from leaky_meshes import leaky_box  # the same mesh the inside tests use
+
+    from graspeval.geometry.reference_inside import REFERENCE_RAY_DIRECTION as d
+
+    verts, faces, n_top = leaky_box()
+    obj = ObjectGeometry(verts, faces)
+    centre = np.full(3, 0.005)
+    hand = np.stack([centre - d * (0.007 / d[2]), centre + [0.0, 0.0, 0.0049]])  # a leak; a true inside vertex
+    g = penetration_depth_details(hand, obj, "grasptta")
+    assert g.inside.tolist() == [True, False] and g.inside_exact.tolist() == [False, True]
+    assert g.n_unconfirmed == 1 and g.n_missed == 1 and not g.pd_confirmed
+    assert g.pd_exact_m == pytest.approx(0.0001, abs=1e-12)
+    assert g.pd_m == pytest.approx(surface_distance(hand[:1], obj.surface).distance[0])
+    assert g.skipped_share == pytest.approx(n_top / len(faces))
+    assert penetration_depth_details(hand, obj).pd_m == pytest.approx(0.0001, abs=1e-12)
 
 
 @pytest.mark.parametrize("depth,offset", [(0.004, (0.0003, -0.0007)), (0.01, (0.0, 0.0)), (0.02, (-0.0011, 0.0004))])
@@ -105,11 +144,44 @@ def test_siv_sphere_in_box(box, depth, offset):
     pitch = np.full(3, 2 * HALF / 80)
     n_cut = 2 * np.pi * R * depth / (pitch[0] * pitch[1])
     assert abs(solid - exact) <= 4 * np.sqrt(n_cut / 12) * np.prod(pitch)
+
+
+
+def _trimesh_contains_where_determined(points, verts, faces):
+    """trimesh's own ``contains``, and where it is determined: not the "broken" points (forward and
+    backward ray parities differ, both rays hit), which trimesh re-casts along an unseeded random
+    direction."""
+    from trimesh.ray.ray_triangle import RayMeshIntersector
+
+    from graspeval.geometry.reference_inside import TRIMESH_RAY_DIRECTION as d
+
+    mesh = trimesh.Trimesh(verts, faces)
+    n = len(points)
+    _, ray, _ = RayMeshIntersector(mesh).intersects_location(np.vstack([points, points]),
+                                                             np.vstack([np.tile(d, (n, 1)), np.tile(-d, (n, 1))]))
+    hits = np.bincount(ray, minlength=2 * n).reshape(2, n)
+    broken = (hits[0] % 2 != hits[1] % 2) & (hits > 0).all(axis=0)
+    return mesh.contains(points), ~broken
+
+
+@pytest.mark.parametrize("depth", [0.004, 0.02])
+def test_siv_legacy_surface_is_the_published_pipeline(box, depth):
+    mesh, obj = box
+    v, f = _sphere_pushed(depth, subdivisions=3, offset=(0.0003, -0.0007))
     legacy = siv_legacy_surface(v, f, obj, 0.005)
-    pts = mesh.voxelized(pitch=0.005).points
-    assert legacy == pytest.approx(trimesh.Trimesh(v, f).contains(pts).sum() * 0.005**3)
-    if depth >= 0.01:  # once the overlap is deeper than a voxel, surface voxels undercount it
-        assert legacy < solid
+    solid = siv_solid(v, f, obj, 80)
+    # a 2 cm overlap is deeper than a voxel: surface voxels undercount it; a 4 mm one is overcounted
+    assert (legacy < solid) if depth > 0.005 else (legacy > solid)
+    pose = _pose()
+    cam = v @ pose[:3, :3].T + pose[:3, 3]
+    posed = siv_legacy_surface(cam, f, obj, 0.005, pose)
+    assert posed != legacy  # the camera's grid is not the model's
+    for hand, obj_v, value in ((v, mesh.vertices, legacy), (cam, mesh.vertices @ pose[:3, :3].T + pose[:3, 3], posed)):
+        pts = trimesh.Trimesh(obj_v, mesh.faces).voxelized(0.005).points  # the published code's voxels
+        ours = trimesh_ray_contains(pts, hand, f)
+        assert value == pytest.approx(ours.sum() * 0.005**3, abs=1e-15)
+        theirs, determined = _trimesh_contains_where_determined(pts, hand, f)
+        assert (ours[determined] == theirs[determined]).all() and determined.mean() > 0.95
 
 
 def test_solid_siv_matches_slow_count(box):
@@ -137,15 +209,46 @@ def test_hand_object_metrics_and_pose_invariance(box):
     moved = hand_object_metrics(v @ rot.T + pose[:3, 3], f, obj, object_pose=pose)
     assert moved.pd_m == pytest.approx(m.pd_m) and moved.siv_m3 == pytest.approx(m.siv_m3)
     assert (moved.contact_vertices == m.contact_vertices).all()
+    for pd_mode in ("grasptta", "cpf"):
+        compat = hand_object_metrics(v @ rot.T + pose[:3, 3], f, obj, PenetrationConfig(pd_mode, "legacy-surface"),
+                                     pose, f)
+        assert compat.in_contact and (compat.contact_vertices == m.contact_vertices).all()
+        assert compat.n_inside == m.n_inside and compat.artefact["n_inside_unconfirmed"] == 0
+        assert compat.artefact["siv_solid_m3"] == pytest.approx(m.siv_m3)
+        assert set(compat.scalars()) == set(m.scalars()) | {"pd_exact_test_m", "n_inside_unconfirmed",
+                                                            "n_inside_missed", "cutoff_skipped_share", "siv_solid_m3"}
     away = hand_object_metrics(v + [0, 0, 0.02], f, obj)
     assert away.pd_m == 0.0 and away.siv_m3 == 0.0 and not away.in_contact
     assert away.min_distance_m == pytest.approx(0.014)
     assert set(away.scalars()) == {"pd_m", "siv_m3", "in_contact", "min_distance_m", "n_inside"}
 
 
+def test_posed_voxelisation_of_a_rotated_box_counts_the_shell():
+    """A box rotated in its model frame, posed back to axis-aligned in the camera frame: its surface
+    voxels there are the shell of a 9 x 7 x 5 block (faces at 0.24, 8.24; 0.26, 6.26; 0.22, 4.22
+    pitches: rounding gives indices 0..8, 0..6, 0..4), 9*7*5 - 7*5*3 = 210 voxels."""
+    pitch = 0.005
+    lo, size = np.array([0.0012, 0.0013, 0.0011]), np.array([0.04, 0.03, 0.02])
+    cam_box = trimesh.creation.box(size)
+    cam_box.vertices += lo + size / 2
+    rot = Rotation.from_euler("zyx", [0.5, 0.3, -0.2]).as_matrix()
+    pose = np.eye(4)
+    pose[:3, :3], pose[:3, 3] = rot, [0.02, -0.01, 0.3]
+    model_v = (cam_box.vertices - pose[:3, 3]) @ rot  # the model frame: rotated, off the camera grid
+    posed = surface_voxel_points(pose_points(model_v, pose), cam_box.faces, pitch)
+    assert len(posed) == 9 * 7 * 5 - 7 * 5 * 3
+    idx = np.round(posed / pitch).astype(int)
+    assert (idx.min(0) == 0).all() and (idx.max(0) == [8, 6, 4]).all()
+    assert len(surface_voxel_points(model_v, cam_box.faces, pitch)) != len(posed)  # the frame matters
+    ref = trimesh.Trimesh(cam_box.vertices, cam_box.faces).voxelized(pitch).points
+    assert {tuple(r) for r in np.round(ref / pitch).astype(int)} == {tuple(r) for r in idx}
+
+
 def test_config_validation():
     with pytest.raises(ValueError, match="pd_mode"):
         PenetrationConfig(pd_mode="fast")
+    with pytest.raises(ValueError, match="'ray-parity' was removed.*use 'grasptta'"):
+        PenetrationConfig(pd_mode="ray-parity")
     with pytest.raises(ValueError, match="siv_mode"):
         PenetrationConfig(siv_mode="exact")
     with pytest.raises(ValueError, match="hand_verts"):
