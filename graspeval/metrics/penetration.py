@@ -7,7 +7,7 @@ from typing import Literal, Mapping
 
 import numpy as np
 
-from graspeval.geometry.distance import build_surface_index, surface_distance, vertex_distance
+from graspeval.geometry.distance import build_surface_index, surface_distance
 from graspeval.geometry.inside import build_winding_clusters, contains
 from graspeval.geometry.reference_inside import reference_ray_contains, trimesh_ray_contains
 from graspeval.geometry.voxel import SolidVoxels, count_inside, pose_points, solid_voxelize, surface_voxel_points
@@ -51,15 +51,16 @@ MODE_NOTES: dict[str, dict[str, str]] = {
     "pd:grasptta": {
         "reproduces": "GraspTTA metric/penetration.py load_batch_info (obman's PD): batch_mesh_contains_points "
                       "(one ray along (0.4395064455, 0.617598629942, 0.652231566745) in the camera frame) and "
-                      "trimesh's closest-point distance to the surface",
+                      "trimesh.proximity.closest_point on the posed object",
         "artefact": "triangles with |det| < 1e-7 are skipped as parallel; rays leak through the gaps, so hand "
                     "vertices outside the object count as inside and PD is inflated"},
     "pd:cpf": {
         "reproduces": "CPF hocontact/utils/collisionutils.py penetration_loss_hand_in_obj as scripts/fit_geo.py "
                       "reports it (square root of the largest squared distance): the same ray test as grasptta, "
-                      "distance to the nearest object vertex",
-        "artefact": "the ray test's leaks (as grasptta), and the vertex distance, which exceeds the surface "
-                    "distance by up to the mesh's vertex spacing"},
+                      "distance to the nearest object vertex in its float32 arithmetic",
+        "artefact": "the ray test's leaks (as grasptta); the vertex distance exceeds the surface distance by up "
+                    "to the mesh's vertex spacing; float32 cancellation in |x|^2 + |y|^2 - 2 x.y moves a 1 mm "
+                    "depth by about 1 %"},
     "siv:solid": {
         "reproduces": "the solid intersection volume the paper describes (CPF solid_intersection_volume on an "
                       "80^3 object grid)",
@@ -154,10 +155,10 @@ class PenetrationDepth:
     """PD of one sample in one mode, with what the exact inside test says about it.
 
     pd_m: metres, the mode's PD (0 when no vertex is inside); inside: (V,) bool, the mode's inside
-    vertices; inside_exact: (V,) bool, the exact (winding-number) test's. For ``grasptta`` and ``cpf`` (None otherwise): skipped_share, share of the object's
-    triangles the reference cutoff skips in this pose; pd_exact_m, metres, the same distance over
-    the vertices the exact (winding-number) test puts inside; n_unconfirmed, vertices the mode
-    counts inside and the exact test does not; n_missed, the reverse.
+    vertices; inside_exact: (V,) bool, the exact (winding-number) test's. For ``grasptta`` and ``cpf``
+    (None otherwise): skipped_share, share of the object's triangles the reference cutoff skips in
+    this pose; pd_exact_m, metres, the mode's distance over the vertices the exact test puts inside;
+    n_unconfirmed, vertices the mode counts inside and the exact test does not; n_missed, the reverse.
     """
 
     pd_m: float
@@ -181,11 +182,31 @@ class PenetrationDepth:
                 "n_inside_missed": self.n_missed, "cutoff_skipped_share": self.skipped_share}
 
 
-def _deepest(points: np.ndarray, obj: ObjectGeometry, vertex: bool) -> float:
-    if len(points) == 0:
+def _deepest(points: np.ndarray, obj: ObjectGeometry) -> float:
+    """The default distance: exact, to the object surface (points in the model frame)."""
+    return float(surface_distance(points, obj.surface).distance.max()) if len(points) else 0.0
+
+
+def _deepest_trimesh(points_cam: np.ndarray, obj_cam: np.ndarray, faces: np.ndarray) -> float:
+    """GraspTTA's distance: ``trimesh.proximity.closest_point`` on the posed object. It is not always
+    the nearest point (a few micrometres too far on 2 of the 105 demo samples): reproduced as is."""
+    if len(points_cam) == 0:
         return 0.0
-    d = vertex_distance(points, obj.surface) if vertex else surface_distance(points, obj.surface).distance
-    return float(d.max())
+    import trimesh
+
+    return float(trimesh.proximity.closest_point(trimesh.Trimesh(obj_cam, faces), points_cam)[1].max())
+
+
+def _deepest_cpf(points_cam: np.ndarray, obj_cam: np.ndarray) -> float:
+    """CPF's distance in its float32 arithmetic: squared distances as |x|^2 + |y|^2 - 2 x.y
+    (``batch_pairwise_dist``), the nearest object vertex per point, the square root of the largest.
+    The cancellation costs about 1e-8 m^2, a few per cent of a 1 mm depth; a negative square (a
+    point on a vertex) gives 0 here where torch gives NaN."""
+    if len(points_cam) == 0:
+        return 0.0
+    x, y = points_cam.astype(np.float32), obj_cam.astype(np.float32)
+    sq = ((x * x).sum(axis=1)[:, None] + (y * y).sum(axis=1)[None, :]) - np.float32(2.0) * (x @ y.T)
+    return float(np.sqrt(max(sq.min(axis=1).max(), np.float32(0.0))))
 
 
 def penetration_depth_details(
@@ -194,9 +215,11 @@ def penetration_depth_details(
     """PD: the largest distance from a hand vertex inside the object to the object.
 
     ``default``: winding-number inside test, exact surface distance. ``grasptta``: the published
-    single-ray test (``reference_ray_contains``) run in the camera frame, exact surface distance.
-    ``cpf``: the same ray test, distance to the nearest object vertex. In the two published modes the
-    exact test runs as well, and the result says how far the published test departs from it.
+    single-ray test (``reference_ray_contains``) run in the camera frame, trimesh's closest-point
+    distance on the posed object (as GraspTTA). ``cpf``: the same ray test, distance to the nearest
+    object vertex in CPF's float32 arithmetic. In the two published modes the exact inside test runs
+    as well, with the mode's own distance, so ``pd_exact_m`` differs from ``pd_m`` by the inside
+    test's artefact alone.
 
     Args:
         hand_verts: (V, 3) float, metres, camera frame (the object's model frame when
@@ -216,13 +239,17 @@ def penetration_depth_details(
     pose = _check_pose(object_pose)
     hand = hand_cam if object_pose is None else (hand_cam - pose[:3, 3]) @ pose[:3, :3]
     exact_inside = obj.inside(hand)
-    vertex = mode == "cpf"
-    exact_pd = _deepest(hand[exact_inside], obj, vertex)
     if mode == "default":
-        return PenetrationDepth(exact_pd, exact_inside, exact_inside)
-    triangles = pose_points(obj.vertices, pose)[obj.faces]
-    ref = reference_ray_contains(hand_cam, triangles)
-    return PenetrationDepth(_deepest(hand[ref.inside], obj, vertex), ref.inside, exact_inside, ref.skipped_share, exact_pd,
+        return PenetrationDepth(_deepest(hand[exact_inside], obj), exact_inside, exact_inside)
+    obj_cam = pose_points(obj.vertices, pose)
+    ref = reference_ray_contains(hand_cam, obj_cam[obj.faces])
+
+    def deepest(mask: np.ndarray) -> float:
+        if mode == "cpf":
+            return _deepest_cpf(hand_cam[mask], obj_cam)
+        return _deepest_trimesh(hand_cam[mask], obj_cam, obj.faces)
+
+    return PenetrationDepth(deepest(ref.inside), ref.inside, exact_inside, ref.skipped_share, deepest(exact_inside),
                             int((ref.inside & ~exact_inside).sum()), int((exact_inside & ~ref.inside).sum()))
 
 

@@ -122,7 +122,10 @@ def _flatten(value: Any, prefix: str = "") -> list[tuple[str, str]]:
 
 def _protocol(run: RunData) -> list[Block]:
     rows = tuple(_flatten(run.metrics.get("protocol") or {}))
-    return [Heading("Protocol"), Table(("parameter", "value"), rows, "protocol")]
+    modes = run.metrics.get("penetration_modes") or {}
+    lines = tuple(f"{kind}_mode {m['mode']}: reproduces {m.get('reproduces')}; artefact: {m.get('artefact')}"
+                  for kind, m in modes.items() if m)
+    return [Heading("Protocol"), Table(("parameter", "value"), rows, "protocol")] + ([Bullets(lines)] if lines else [])
 
 
 def _proxies(run: RunData, object_ids: list[str]) -> dict[str, str]:

@@ -9,7 +9,7 @@ import trimesh
 from scipy.spatial.transform import Rotation
 
 from graspeval.geometry.inside import winding_number
-from graspeval.geometry.voxel import count_inside
+from graspeval.geometry.voxel import count_inside, surface_voxel_points
 from graspeval.metrics.penetration import ObjectGeometry, PenetrationConfig, hand_object_metrics, siv_exact
 from graspeval.paths import HANDS_DIR, OBJECTS_DIR
 
@@ -75,7 +75,7 @@ def test_bm_penetration():
     what, (obj_v, obj_f, hand_v, hand_f) = _inputs()
     obj, build_ms = _time(ObjectGeometry, obj_v, obj_f)
     _, vox_ms = _time(obj.solid_voxels, 80)
-    _, surf_ms = _time(obj.surface_voxel_points, 0.005)
+    _, surf_ms = _time(surface_voxel_points, obj_v, obj_f, 0.005)
     samples = _placements(obj, hand_v, hand_f)
     legacy = PenetrationConfig(siv_mode="legacy-surface")
     rows, t_plain, t_legacy, t_default = [], [], [], []
@@ -86,7 +86,8 @@ def test_bm_penetration():
         exact = siv_exact(v, hand_f, obj_v, obj_f)
         t_plain.append(ms_p), t_legacy.append(ms_l), t_default.append(ms_d)
         assert abs(m_l.pd_m - pd_p) < 1e-5 and m_l.in_contact == inc_p
-        assert np.isclose(m_l.siv_m3, siv_p, rtol=0, atol=1e-12)
+        # trimesh re-casts "broken" points along an unseeded random direction; legacy-surface along a seeded one
+        assert abs(m_l.siv_m3 - siv_p) <= 0.005**3 + 1e-12
         assert (m_l.contact_vertices != contact_p).sum() <= 2  # trimesh's distances are ~1e-6 m off
         rows.append(f"| {pd_p * 1e3:.3f} | {m_d.pd_m * 1e3:.3f} | {siv_p * 1e6:.3f} | {m_l.siv_m3 * 1e6:.3f} "
                     f"| {m_d.siv_m3 * 1e6:.3f} | {exact * 1e6:.3f} | {contact_p.sum()} | {m_d.contact_vertices.sum()} "
@@ -113,10 +114,11 @@ Inputs: {what}; {len(hand_v)} hand vertices, {len(hand_f)} closed-hand faces, {l
 | graspeval, same protocol (`siv_mode="legacy-surface"`) | {ml:.1f} | {mp / ml:.0f}x faster |
 | graspeval default (winding inside, exact distance, solid 80^3 SIV) | {md:.1f} | {mp / md:.0f}x faster |
 
-One-time per object (reused across samples): ObjectGeometry {build_ms:.0f} ms, solid 80^3 voxels {vox_ms:.0f} ms,
-surface voxels {surf_ms:.0f} ms. SIV inside test of the {len(cand)} candidate voxel centres against the hand:
+One-time per object (reused across samples): ObjectGeometry {build_ms:.0f} ms, solid 80^3 voxels {vox_ms:.0f} ms;
+per sample in legacy-surface (the posed object is voxelised, as the reference does): surface voxels {surf_ms:.0f} ms. SIV inside test of the {len(cand)} candidate voxel centres against the hand:
 column scanline {scan_ms:.1f} ms vs winding number {wind_ms:.0f} ms (same count).
-Numbers agree: legacy PD within 1e-5 m, legacy SIV identical, contact vertices within 2 per sample.
+Numbers agree: legacy PD within 1e-5 m, legacy SIV within one voxel (trimesh's unseeded retry direction), contact
+vertices within 2 per sample.
 
 | PD plain mm | PD default mm | SIV plain cm^3 | SIV legacy cm^3 | SIV solid cm^3 | SIV exact cm^3 | contact plain | contact ours | plain ms | legacy ms | default ms |
 |---|---|---|---|---|---|---|---|---|---|---|

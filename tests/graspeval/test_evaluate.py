@@ -139,7 +139,9 @@ def test_published_modes_carry_their_artefact(files, tmp_path):
     plain = tmp_path / "plain"
     assert _run(files["gt"], "--out", plain, "--no-sim").exit_code == 0
     assert _load(plain)["penetration_modes"]["pd"]["measured"] is None
-    assert "Published penetration modes" not in (plain / "report.md").read_text()
+    plain_report = (plain / "report.md").read_text()
+    assert "Published penetration modes" not in plain_report
+    assert "pd_mode default: reproduces" in plain_report[plain_report.index("## Protocol"):]
     r = _run(files["gt"], "--out", tmp_path / "old", "--no-sim", "--pd-mode", "ray-parity")
     assert r.exit_code == 2 and "use 'grasptta'" in r.output and "Traceback" not in r.output
 

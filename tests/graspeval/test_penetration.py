@@ -99,8 +99,8 @@ def test_pd_sphere_in_box_is_exact_in_every_mode(box, depth, posed):
         d = penetration_depth_details(cam, obj, mode, pose)
         # the box's 12 triangles are large: the published ray test is right here, so every mode is exact
         assert (d.inside == (v[:, 2] < HALF)).all() and (d.inside == d.inside_exact).all()
-        if mode == "cpf":  # nearest box vertex is a corner
-            assert d.pd_m == pytest.approx(np.sqrt(2 * HALF**2 + depth**2), abs=1e-7)
+        if mode == "cpf":  # nearest box vertex is a corner; CPF's float32 |x|^2 + |y|^2 - 2 x.y at 0.5 m: ~1e-6 m
+            assert d.pd_m == pytest.approx(np.sqrt(2 * HALF**2 + depth**2), abs=2e-6 if posed else 1e-7)
         else:  # inputs are rounded to float32 by the published test only; distances stay exact
             assert d.pd_m == pytest.approx(depth, abs=1e-12)
         if mode != "default":
