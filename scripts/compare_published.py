@@ -11,7 +11,7 @@ is independent of the others). Environment shims only: ``joblib`` and ``liegroup
 used by the functions called) and ``np.bool`` for numpy 2.
 
     .venv/bin/python scripts/compare_published.py --grasptta /work/ref/GraspTTA --cpf /work/ref/CPF \
-        --pred assets/demo/pred_medium.npz --out /tmp/published.json [--cpf-solid]
+        --pred assets/demo/pred_medium.npz --out /tmp/published.json [--cpf-solid] [--markdown table.md]
 """
 
 from __future__ import annotations
@@ -92,6 +92,16 @@ def _ours(hand, open_faces, closed_faces, geom, pose) -> dict:
             "n_unconfirmed": gt.artefact["n_inside_unconfirmed"]}
 
 
+def _reused(row: dict, n_verts: int) -> dict:
+    """A published row from an earlier output (its inside vertices as indices, where it has them)."""
+    out = {k: row[k] for k in ("grasptta_pd_m", "grasptta_siv_m3", "cpf_pd_m", "cpf_solid_m3", "cpf_inside_same")
+           if k in row}
+    if "inside_ids" in row:
+        out["inside"] = np.zeros(n_verts, dtype=bool)
+        out["inside"][row["inside_ids"]] = True
+    return out
+
+
 class _Voxels:
     """CPF's solid-volume inputs from graspeval's 80^3 solid voxels: occupied centres (model frame)
     and the voxel volume."""
@@ -111,6 +121,68 @@ def _agreement(ref: np.ndarray, ours: np.ndarray, factor: float) -> dict:
             "differ": [int(i) for i in np.flatnonzero(~close)]}
 
 
+_ROWS = (("grasptta_pd_m", "GraspTTA `load_batch_info` PD vs `--pd-mode grasptta`"),
+         ("cpf_pd_m", "CPF `penetration_loss_hand_in_obj` PD (sqrt) vs `--pd-mode cpf`"),
+         ("grasptta_siv_m3", "GraspTTA `get_sample_intersect_volume` vs `--siv-mode legacy-surface`"),
+         ("cpf_solid_m3", "CPF `solid_intersection_volume` vs default `solid` (same 80^3 voxels)"))
+
+
+def markdown(doc: dict) -> str:
+    """The comparison table (one row per published function) and the artefact lines, in Markdown."""
+    s = doc["summary"]
+    lines = ["| published function vs graspeval mode | ref mean | graspeval mean | Pearson r | samples within 1e-3 "
+             "relative | samples that differ |", "|---|---|---|---|---|---|"]
+    for key, label in _ROWS:
+        if key not in s:
+            continue
+        row = s[key]
+        r = "-" if row["pearson_r"] is None else f"{row['pearson_r']:.7f}"
+        n_close = round(row["within_1e-3_rel"] * row["n"])
+        lines.append(f"| {label} | {row['ref_mean']:.3f} {row['unit']} | {row['ours_mean']:.3f} {row['unit']} | {r} "
+                     f"| {n_close}/{row['n']} ({100 * row['within_1e-3_rel']:.1f} %) | {', '.join(row['differ']) or '-'} |")
+    iv, art = s["inside_vertices"], s["artefact"]
+    lines.append("")
+    if iv["samples_compared"]:
+        lines += [f"Inside vertices (published ray test vs `reference_ray_contains`): {iv['vertices_differing']} "
+                  f"of {iv['vertices']} hand vertices differ, on {iv['samples_with_any_difference']} of "
+                  f"{iv['samples_compared']} samples."]
+    lines += [f"CPF's copy of the ray test equals GraspTTA's on {iv['cpf_ray_test_equals_grasptta_on_samples']} of "
+              f"{doc['n']} samples.",
+              f"Artefact on these samples: the |det| cutoff skips {100 * art['skipped_share_mean']:.1f} % of the "
+              f"object triangles on average (at most {100 * art['skipped_share_max']:.1f} %); "
+              f"{len(art['samples_unconfirmed'])} samples have inside vertices the exact test does not confirm; "
+              f"GraspTTA PD {s['grasptta_pd_m']['ours_mean']:.2f} mm, {art['pd_exact_test_mm']:.2f} mm with the exact "
+              f"inside test (same distance function)."]
+    return "\n".join(lines) + "\n"
+
+
+def _summarise(ids: list[str], ref_rows: list[dict], our_rows: list[dict], cpf_solid: bool) -> dict:
+    """Agreement per published function, inside-vertex agreement and the artefact on these samples."""
+    keys = [("grasptta_pd_m", 1000.0, "mm"), ("cpf_pd_m", 1000.0, "mm"), ("grasptta_siv_m3", 1e6, "cm^3")]
+    if cpf_solid:
+        keys.append(("cpf_solid_m3", 1e6, "cm^3"))
+    summary = {}
+    for key, factor, unit in keys:
+        ref = np.array([r[key] for r in ref_rows])
+        ours = np.array([o[key] for o in our_rows])
+        summary[key] = _agreement(ref, ours, factor) | {"unit": unit}
+        summary[key]["differ"] = [ids[k] for k in summary[key]["differ"]]
+    have = [(r, o) for r, o in zip(ref_rows, our_rows) if "inside" in r]
+    inside_diff = [int((r["inside"] != o["inside"]).sum()) for r, o in have]
+    summary["inside_vertices"] = {"samples_compared": len(have),
+                                  "samples_with_any_difference": int(sum(d > 0 for d in inside_diff)),
+                                  "vertices_differing": int(sum(inside_diff)),
+                                  "vertices": int(sum(len(r["inside"]) for r, _ in have)),
+                                  "cpf_ray_test_equals_grasptta_on_samples": int(sum(r["cpf_inside_same"]
+                                                                                     for r in ref_rows))}
+    summary["artefact"] = {
+        "skipped_share_mean": float(np.mean([o["skipped_share"] for o in our_rows])),
+        "skipped_share_max": float(np.max([o["skipped_share"] for o in our_rows])),
+        "samples_unconfirmed": [s for s, o in zip(ids, our_rows) if o["n_unconfirmed"] > 0],
+        "pd_exact_test_mm": float(np.mean([o["pd_exact_test_m"] for o in our_rows]) * 1000)}
+    return summary
+
+
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--grasptta", type=Path, required=True)
@@ -119,6 +191,10 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--limit", type=int, default=0, help="first N samples only (0: all)")
     ap.add_argument("--cpf-solid", action="store_true", help="also CPF's solid_intersection_volume")
+    ap.add_argument("--markdown", type=Path, default=None, help="also write the table here")
+    ap.add_argument("--reference-from", type=Path, default=None,
+                    help="reuse the published functions' values from an earlier --out of this script (same --pred) "
+                         "and recompute graspeval's only")
     args = ap.parse_args(argv)
 
     from graspeval.assets.hands import load_topology
@@ -126,7 +202,10 @@ def main(argv: list[str] | None = None) -> None:
     from graspeval.geometry.voxel import pose_points
     from graspeval.metrics.penetration import ObjectGeometry
 
-    mods = _load_published(args.grasptta.resolve(), args.cpf.resolve())
+    reused = None
+    if args.reference_from is not None:
+        reused = {r["sample_id"]: r for r in json.loads(args.reference_from.read_text())["per_sample"]}
+    mods = None if reused else _load_published(args.grasptta.resolve(), args.cpf.resolve())
     data = np.load(args.pred, allow_pickle=False)
     topo = load_topology(str(data["hand_model"]))
     lib, geoms, voxels = ObjectLibrary(None), {}, {}
@@ -141,36 +220,25 @@ def main(argv: list[str] | None = None) -> None:
         geom, pose = geoms[oid], data["object_pose"][i].astype(np.float64)
         hand = data["hand_verts"][i].astype(np.float64)
         obj_cam = pose_points(geom.vertices, pose)
-        ref_rows.append(_published(mods, hand, topo.faces, topo.faces_closed, obj_cam, geom.faces, voxels[oid],
-                                   pose, args.cpf_solid))
+        if reused is None:
+            ref_rows.append(_published(mods, hand, topo.faces, topo.faces_closed, obj_cam, geom.faces, voxels[oid],
+                                       pose, args.cpf_solid))
+        else:
+            ref_rows.append(_reused(reused[str(data["sample_id"][i])], len(hand)))
         our_rows.append(_ours(hand, topo.faces, topo.faces_closed, geom, pose))
         ids.append(str(data["sample_id"][i]))
         print(f"{i + 1}/{n} {ids[-1]} {oid} {time.time() - t0:.0f} s", file=sys.stderr, flush=True)
-    keys = [("grasptta_pd_m", 1000.0, "mm"), ("cpf_pd_m", 1000.0, "mm"), ("grasptta_siv_m3", 1e6, "cm^3")]
-    if args.cpf_solid:
-        keys.append(("cpf_solid_m3", 1e6, "cm^3"))
-    summary = {}
-    for key, factor, unit in keys:
-        ref = np.array([r[key] for r in ref_rows])
-        ours = np.array([o[key] for o in our_rows])
-        summary[key] = _agreement(ref, ours, factor) | {"unit": unit}
-        summary[key]["differ"] = [ids[k] for k in summary[key]["differ"]]
-    inside_diff = [int((r["inside"] != o["inside"]).sum()) for r, o in zip(ref_rows, our_rows)]
-    summary["inside_vertices"] = {"samples_with_any_difference": int(sum(d > 0 for d in inside_diff)),
-                                  "vertices_differing": int(sum(inside_diff)),
-                                  "vertices": int(sum(len(r["inside"]) for r in ref_rows)),
-                                  "cpf_ray_test_equals_grasptta_on_samples": int(sum(r["cpf_inside_same"]
-                                                                                     for r in ref_rows))}
-    summary["artefact"] = {
-        "skipped_share_mean": float(np.mean([o["skipped_share"] for o in our_rows])),
-        "skipped_share_max": float(np.max([o["skipped_share"] for o in our_rows])),
-        "samples_unconfirmed": [s for s, o in zip(ids, our_rows) if o["n_unconfirmed"] > 0],
-        "pd_exact_test_mm": float(np.mean([o["pd_exact_test_m"] for o in our_rows]) * 1000)}
+    summary = _summarise(ids, ref_rows, our_rows, args.cpf_solid)
     per_sample = [{"sample_id": s, **{k: r[k] for k in r if k != "inside"},
+                   **({"inside_ids": np.flatnonzero(r["inside"]).tolist()} if "inside" in r else {}),
                    **{f"ours_{k}": o[k] for k in o if k != "inside"}} for s, r, o in zip(ids, ref_rows, our_rows)]
-    doc = {"pred": str(args.pred), "n": n, "seconds": time.time() - t0, "summary": summary, "per_sample": per_sample}
+    doc = {"pred": str(args.pred), "n": n, "seconds": time.time() - t0,
+           "reference_from": None if args.reference_from is None else str(args.reference_from),
+           "summary": summary, "per_sample": per_sample}
     args.out.write_text(json.dumps(doc, indent=1, default=float) + "\n")
-    print(json.dumps(summary, indent=1))
+    if args.markdown is not None:
+        args.markdown.write_text(markdown(doc))
+    print(markdown(doc))
 
 
 if __name__ == "__main__":

@@ -60,7 +60,7 @@ MODE_NOTES: dict[str, dict[str, str]] = {
                       "distance to the nearest object vertex in its float32 arithmetic",
         "artefact": "the ray test's leaks (as grasptta); the vertex distance exceeds the surface distance by up "
                     "to the mesh's vertex spacing; float32 cancellation in |x|^2 + |y|^2 - 2 x.y moves a 1 mm "
-                    "depth by about 1 %"},
+                    "depth by up to a few per cent"},
     "siv:solid": {
         "reproduces": "the solid intersection volume the paper describes (CPF solid_intersection_volume on an "
                       "80^3 object grid)",
@@ -187,26 +187,22 @@ def _deepest(points: np.ndarray, obj: ObjectGeometry) -> float:
     return float(surface_distance(points, obj.surface).distance.max()) if len(points) else 0.0
 
 
-def _deepest_trimesh(points_cam: np.ndarray, obj_cam: np.ndarray, faces: np.ndarray) -> float:
-    """GraspTTA's distance: ``trimesh.proximity.closest_point`` on the posed object. It is not always
-    the nearest point (a few micrometres too far on 2 of the 105 demo samples): reproduced as is."""
-    if len(points_cam) == 0:
-        return 0.0
+def _distances_trimesh(points_cam: np.ndarray, obj_cam: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """GraspTTA's distance: ``trimesh.proximity.closest_point`` on the posed object, (M,) metres. It is
+    not always the nearest point (a few micrometres too far on 2 of the 105 demo samples): kept as is."""
     import trimesh
 
-    return float(trimesh.proximity.closest_point(trimesh.Trimesh(obj_cam, faces), points_cam)[1].max())
+    return np.asarray(trimesh.proximity.closest_point(trimesh.Trimesh(obj_cam, faces), points_cam)[1])
 
 
-def _deepest_cpf(points_cam: np.ndarray, obj_cam: np.ndarray) -> float:
-    """CPF's distance in its float32 arithmetic: squared distances as |x|^2 + |y|^2 - 2 x.y
-    (``batch_pairwise_dist``), the nearest object vertex per point, the square root of the largest.
-    The cancellation costs about 1e-8 m^2, a few per cent of a 1 mm depth; a negative square (a
-    point on a vertex) gives 0 here where torch gives NaN."""
-    if len(points_cam) == 0:
-        return 0.0
+def _distances_cpf(points_cam: np.ndarray, obj_cam: np.ndarray) -> np.ndarray:
+    """CPF's distance in its float32 arithmetic, (M,) metres: squared distances as |x|^2 + |y|^2 - 2 x.y
+    (``batch_pairwise_dist``), the nearest object vertex per point, then the square root (of the
+    largest, in CPF: the same, as the root is monotonic). The cancellation costs about 1e-8 m^2, up to
+    a few per cent of a 1 mm depth; a negative square (a point on a vertex) gives 0 where torch gives NaN."""
     x, y = points_cam.astype(np.float32), obj_cam.astype(np.float32)
     sq = ((x * x).sum(axis=1)[:, None] + (y * y).sum(axis=1)[None, :]) - np.float32(2.0) * (x @ y.T)
-    return float(np.sqrt(max(sq.min(axis=1).max(), np.float32(0.0))))
+    return np.sqrt(np.maximum(sq.min(axis=1), np.float32(0.0))).astype(np.float64)
 
 
 def penetration_depth_details(
@@ -243,14 +239,14 @@ def penetration_depth_details(
         return PenetrationDepth(_deepest(hand[exact_inside], obj), exact_inside, exact_inside)
     obj_cam = pose_points(obj.vertices, pose)
     ref = reference_ray_contains(hand_cam, obj_cam[obj.faces])
-
-    def deepest(mask: np.ndarray) -> float:
-        if mode == "cpf":
-            return _deepest_cpf(hand_cam[mask], obj_cam)
-        return _deepest_trimesh(hand_cam[mask], obj_cam, obj.faces)
-
-    return PenetrationDepth(deepest(ref.inside), ref.inside, exact_inside, ref.skipped_share, deepest(exact_inside),
-                            int((ref.inside & ~exact_inside).sum()), int((exact_inside & ~ref.inside).sum()))
+    dist = np.zeros(len(hand_cam))
+    either = ref.inside | exact_inside
+    if either.any():  # the mode's distance, computed once for both inside sets
+        pts = hand_cam[either]
+        dist[either] = _distances_cpf(pts, obj_cam) if mode == "cpf" else _distances_trimesh(pts, obj_cam, obj.faces)
+    return PenetrationDepth(float(dist[ref.inside].max(initial=0.0)), ref.inside, exact_inside, ref.skipped_share,
+                            float(dist[exact_inside].max(initial=0.0)), int((ref.inside & ~exact_inside).sum()),
+                            int((exact_inside & ~ref.inside).sum()))
 
 
 def penetration_depth(
