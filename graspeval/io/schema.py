@@ -168,6 +168,11 @@ def _check_faces(arrays: Mapping[str, np.ndarray], path: str) -> list[Problem]:
     if faces.size and (faces.min() < 0 or faces.max() >= n_verts):
         return [Problem(path, "hand_faces",
                         f"indices must be in [0, {n_verts - 1}], got [{faces.min()}, {faces.max()}]")]
+    repeated = np.flatnonzero((faces[:, 0] == faces[:, 1]) | (faces[:, 1] == faces[:, 2])
+                              | (faces[:, 0] == faces[:, 2]))
+    if repeated.size:
+        return [Problem(path, "hand_faces", f"expected triangles of three distinct vertices, got {repeated.size} "
+                        f"faces that repeat an index (first: row {repeated[0]}, {faces[repeated[0]].tolist()})")]
     return []
 
 
@@ -193,6 +198,9 @@ def _check_samples(arrays: Mapping[str, np.ndarray], path: str,
             p.append(Problem(path, "sample_id", f"duplicate id (rows {seen[s]} and {i})", s))
         else:
             seen[s] = i
+        if not s.strip() or any(ord(ch) < 32 or ord(ch) == 127 for ch in s):
+            p.append(Problem(path, "sample_id", "expected a non-empty id without control characters "
+                             f"(newline, tab, ...), got {s!r}", s))
     for key in ("hand_verts", "hand_joints", "object_pose"):
         if key not in arrays:
             continue

@@ -20,12 +20,25 @@ from graspeval.physics.config import (
 from graspeval.physics.decompose import ConvexPart
 from graspeval.physics.hand_parts import hand_convex_parts
 
-__all__ = ["PybulletSession", "simulate_pybullet", "PYBULLET_LINEAR_DAMPING"]
+__all__ = ["PybulletSession", "simulate_pybullet", "surface_faces", "ERR_NO_SURFACE", "PYBULLET_LINEAR_DAMPING"]
 
 PYBULLET_LINEAR_DAMPING = 0.04  # Bullet's default, kept as the reference kept it (see free_fall_distance)
 # pybullet refuses to free a collision shape once a body has used it, even after removeBody; the
 # session therefore resets the whole world (dropping its object cache) after this many hand shapes.
 RESET_AFTER_SHAPES = 256
+ERR_NO_SURFACE = "hand has no face of non-zero area (every vertex on one point or one line)"
+
+
+def surface_faces(verts: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """The faces of non-zero area: (F', 3) int32 from verts (V, 3) float64 metres and faces (F, 3).
+
+    A face whose corners coincide (or lie exactly on one line) is no surface, and Bullet would still collide it as a
+    point or a segment (a hand collapsed onto one point then pushes the object about). Dropping only
+    exactly-zero areas leaves every ordinary mesh as it is, bit for bit.
+    """
+    tri = verts[faces]
+    area2 = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    return faces[area2 > 0]
 
 
 def _quat_xyzw(rot: np.ndarray) -> list[float]:
@@ -99,6 +112,9 @@ class PybulletSession:
     def _hand_shape_ids(self, verts: np.ndarray, faces: np.ndarray,
                         hand_labels: np.ndarray | None) -> list[int]:
         if self.config.hand_geometry == "concave":
+            faces = surface_faces(verts, faces)
+            if not len(faces):
+                raise MeshRejectedError(ERR_MESH.format(engine="pybullet", what=ERR_NO_SURFACE))
             return [self._shape(shapeType=self._p.GEOM_MESH, vertices=verts.tolist(),
                                 indices=faces.reshape(-1).tolist(),
                                 flags=self._p.GEOM_FORCE_CONCAVE_TRIMESH)]

@@ -204,12 +204,12 @@ def _pictures(run: RunData, k: int, screening: bool) -> list[Block]:
     shown = (f"{len(picked)} of {total}, largest |SD MuJoCo - SD pybullet| first; "
              if total > len(picked) else "")
     note = Paragraph(f"{shown}same views as the worst samples.", note=True)
-    pictures, why = sample_pictures(run, picked)
-    if why:
-        return [head, note, Paragraph(why)]
+    pictures = sample_pictures(run, picked)
+    if pictures.unavailable:
+        return [head, note, Paragraph(pictures.unavailable)]
     figs = tuple(Figure(png, f"disagree_{i + 1}", f"sample {s.sample_id}", f"#{i + 1} {s.caption()}")
-                 for i, (s, png) in enumerate(pictures))
-    return [head, note, Gallery(figs)]
+                 for i, (s, png) in enumerate(pictures.drawn))
+    return [head, note, Gallery(figs)] + [Paragraph(n, note=True) for n in pictures.notes]
 
 
 def crosscheck_blocks(run: RunData, k: int = 8) -> list[Block]:

@@ -12,7 +12,7 @@ import numpy as np
 from graspeval.report.render import MeshLayer, fit_camera, render
 from graspeval.report.rundir import RunData, check_source
 
-__all__ = ["WorstSample", "sample_picture", "sample_pictures", "worst_sample_pictures", "worst_samples"]
+__all__ = ["Pictures", "WorstSample", "sample_picture", "sample_pictures", "worst_sample_pictures", "worst_samples"]
 
 HAND_COLOR = (0.86, 0.70, 0.58)
 INSIDE_COLOR = (0.85, 0.10, 0.10)  # hand vertices inside the object
@@ -23,6 +23,21 @@ VIEWS = {"camera view": ((0.0, 0.0, 1.0), (0.0, -1.0, 0.0)),
          "side view (from +x)": ((-1.0, 0.0, 0.0), (0.0, -1.0, 0.0))}
 SHOWN_COLUMNS = (("pd_mm", "PD", "mm"), ("siv_cm3", "SIV", "cm^3"), ("sd_cm", "SD", "cm"),
                  ("mpjpe_cm", "MPJPE", "cm"), ("contact_iou", "contact IoU", ""))
+
+
+@dataclass(frozen=True)
+class Pictures:
+    """Pictures of picked samples for a report section.
+
+    drawn: (item, PNG) for every picked sample that could be drawn, in the picked order.
+    notes: one line per picked sample that could not be drawn, naming it and why (a report shows them
+        as text; a picture that fails never fails the run).
+    unavailable: why no picture at all could be drawn (inputs gone or changed), else None.
+    """
+
+    drawn: tuple[tuple[Any, bytes], ...] = ()
+    notes: tuple[str, ...] = ()
+    unavailable: str | None = None
 
 
 @dataclass(frozen=True)
@@ -139,33 +154,45 @@ def _load_inputs(run: RunData):
     return hs, faces, ObjectLibrary(None if objects_dir is None else Path(objects_dir))
 
 
-def sample_pictures(run: RunData, picked: Sequence[Any], size: int = 260) -> tuple[list[tuple[Any, bytes]], str | None]:
-    """([(item, PNG)], None) for items with ``sample_id`` and ``object_id``, or ([], reason) when the
-    run's predictions cannot be read back (the report still has every number; only pictures are missing)."""
+def _draw(hs: Any, faces: np.ndarray, library: Any, geoms: dict[str, Any], i: int, object_id: str,
+          size: int) -> bytes:
     from graspeval.metrics.penetration import ObjectGeometry
 
+    model = library.get(object_id)
+    if object_id not in geoms:
+        geoms[object_id] = ObjectGeometry(model.vertices, model.faces)
+    pose = hs.object_pose[i].astype(np.float64)
+    local = (hs.hand_verts[i].astype(np.float64) - pose[:3, 3]) @ pose[:3, :3]
+    return sample_picture(hs.hand_verts[i], faces, model, pose, geoms[object_id].inside(local), size)
+
+
+def sample_pictures(run: RunData, picked: Sequence[Any], size: int = 260) -> Pictures:
+    """Pictures of items with ``sample_id`` and ``object_id``.
+
+    ``unavailable`` says why when the run's predictions cannot be read back (the report still has every
+    number); a sample whose picture cannot be drawn (a degenerate or far-away hand the renderer cannot
+    frame) gets a line in ``notes`` instead of a picture.
+    """
     if not picked:
-        return [], "no evaluated sample"
+        return Pictures(unavailable="no evaluated sample")
     try:
         hs, faces, library = _load_inputs(run)
     except Exception as err:
-        return [], f"pictures unavailable: {err}"
+        return Pictures(unavailable=f"pictures unavailable: {err}")
     index = hs.index_of()
     geoms: dict[str, Any] = {}
-    out = []
+    drawn, notes = [], []
     for s in picked:
         if s.sample_id not in index:
-            return [], f"pictures unavailable: sample {s.sample_id} is not in {run.sources['pred']['path']}"
-        i = index[s.sample_id]
-        model = library.get(s.object_id)
-        if s.object_id not in geoms:
-            geoms[s.object_id] = ObjectGeometry(model.vertices, model.faces)
-        pose = hs.object_pose[i].astype(np.float64)
-        local = (hs.hand_verts[i].astype(np.float64) - pose[:3, 3]) @ pose[:3, :3]
-        out.append((s, sample_picture(hs.hand_verts[i], faces, model, pose, geoms[s.object_id].inside(local), size)))
-    return out, None
+            return Pictures(unavailable=f"pictures unavailable: sample {s.sample_id} is not in "
+                                        f"{run.sources['pred']['path']}")
+        try:
+            drawn.append((s, _draw(hs, faces, library, geoms, index[s.sample_id], s.object_id, size)))
+        except Exception as err:  # a picture is an illustration: its failure must not fail the report
+            notes.append(f"sample {s.sample_id!r}: picture not drawn ({type(err).__name__}: {err})")
+    return Pictures(tuple(drawn), tuple(notes))
 
 
-def worst_sample_pictures(run: RunData, k: int = 8, size: int = 260) -> tuple[list[tuple[WorstSample, bytes]], str | None]:
-    """([(sample, PNG)], None), or ([], reason) when the predictions cannot be read back."""
+def worst_sample_pictures(run: RunData, k: int = 8, size: int = 260) -> Pictures:
+    """Pictures of the ``k`` worst samples (see ``worst_samples`` and ``sample_pictures``)."""
     return sample_pictures(run, worst_samples(run, k), size)

@@ -146,6 +146,8 @@ def _rasterise(screen: np.ndarray, inv_z: np.ndarray, width: int, height: int):
         w2 = 1.0 - w0 - w1
         inside = (w0 >= -1e-9) & (w1 >= -1e-9) & (w2 >= -1e-9)
         t, px, py = t[inside], px[inside], py[inside]
+        if not len(t):  # thin or far triangles whose boxes cover pixel centres none of them contains
+            continue
         bary = np.stack([w0[inside], w1[inside], w2[inside]], axis=1)
         iz = (bary * inv_z[t]).sum(axis=1)
         pix = py * width + px

@@ -153,17 +153,17 @@ def _distributions(run: RunData) -> list[Block]:
 def _worst(run: RunData, k: int) -> list[Block]:
     from graspeval.report.pictures import worst_sample_pictures
 
-    pictures, why = worst_sample_pictures(run, k)
+    pictures = worst_sample_pictures(run, k)
     by = "SD" if run.simulated else "PD (not simulated)"
     blocks: list[Block] = [Heading(f"The {k} worst samples by {by}"),
                            Paragraph("Hand (skin colour; red: vertices inside the object) and object in the "
                                      "camera frame, seen along the camera axis and from the side (+x); parts of "
                                      "the hand hidden by the object show through it, faded.", note=True)]
-    if why:
-        return blocks + [Paragraph(why)]
+    if pictures.unavailable:
+        return blocks + [Paragraph(pictures.unavailable)]
     figs = tuple(Figure(png, f"worst_{i + 1}", f"sample {s.sample_id}", f"#{i + 1} {s.caption()}")
-                 for i, (s, png) in enumerate(pictures))
-    return blocks + [Gallery(figs)]
+                 for i, (s, png) in enumerate(pictures.drawn))
+    return blocks + [Gallery(figs)] + [Paragraph(n, note=True) for n in pictures.notes]
 
 
 def _problems(run: RunData) -> list[Block]:

@@ -165,3 +165,18 @@ def test_periodic_world_reset_keeps_results(monkeypatch):
     with PybulletSession() as session:
         runs = [session.simulate(hv, hf, box_parts(), np.eye(4), object_key="box").sd_m for _ in range(3)]
     assert runs == [expected] * 3
+
+
+def test_zero_area_faces_are_no_surface():
+    from graspeval.physics.config import MeshRejectedError
+    from graspeval.physics.pybullet_sd import ERR_NO_SURFACE
+
+    hv, hf, _ = two_plates()
+    held = simulate_pybullet(hv, hf, box_parts(), np.eye(4))
+    # the same plates plus faces on one vertex and on one edge: the same scene, bit for bit
+    extra = np.concatenate([hf, [[0, 0, 0], [1, 1, 2], [3, 4, 4]]]).astype(np.int32)
+    again = simulate_pybullet(hv, extra, box_parts(), np.eye(4))
+    assert again.sd_m == held.sd_m and np.array_equal(again.com_end, held.com_end)
+    # a hand collapsed onto one point inside the box would otherwise push it about as a point contact
+    with pytest.raises(MeshRejectedError, match=ERR_NO_SURFACE[:20]):
+        simulate_pybullet(np.zeros_like(hv) + [0.01, 0.0, 0.0], hf, box_parts(), np.eye(4))

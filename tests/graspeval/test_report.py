@@ -164,3 +164,23 @@ def test_markdown_blocks():
     png = b"\x89PNG fake"
     md = render_markdown([Heading("T", 1), Table(("a", "b"), (("x|y", "1"),)), Figure(png, "f", "alt", "cap")], "img")
     assert md == "# T\n\n| a | b |\n|---|---|\n| x\\|y | 1 |\n\n![alt](img/f.png)\n*cap*\n"
+
+
+def test_a_picture_that_cannot_be_drawn_is_a_note(runs, tmp_path, monkeypatch):
+    import graspeval.report.pictures as pictures
+
+    out = tmp_path / "run"
+    shutil.copytree(runs["sim"], out)
+    draw = pictures._draw
+
+    def failing(hs, faces, library, geoms, i, object_id, size):
+        if str(hs.sample_id[i]) == "s2":
+            raise ValueError("cannot frame this hand")
+        return draw(hs, faces, library, geoms, i, object_id, size)
+
+    monkeypatch.setattr(pictures, "_draw", failing)
+    r = runner.invoke(app, ["report", str(out)])
+    assert r.exit_code == 0, r.output
+    html = (out / "report.html").read_text()
+    assert "sample &#x27;s2&#x27;: picture not drawn (ValueError: cannot frame this hand)" in html
+    assert len(_images(html)) == 3 + 2  # the other two pictures are still there

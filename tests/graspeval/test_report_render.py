@@ -79,3 +79,12 @@ def test_bad_layer_shape_is_refused():
     with pytest.raises(ValueError, match=r"faces \(F, 3\)"):
         render([MeshLayer(np.zeros((3, 3)), np.zeros((1, 4), int))],
                fit_camera(np.eye(3), (0, 0, 1), (0, -1, 0)))
+
+
+def test_triangles_covering_no_pixel_centre_draw_nothing():
+    # Slivers and specks whose bounding boxes touch pixels but contain no pixel centre (a hand shrunk to
+    # a point, seen from afar): the z-buffer stays empty instead of failing.
+    screen = np.array([[[0.6, 0.6], [0.9, 0.6], [0.6, 0.9]], [[2.1, 2.2], [2.3, 2.2], [2.2, 2.4]]])
+    tri, bary = _rasterise(screen, np.ones((2, 3)), 4, 4)
+    assert (tri == -1).all() and not bary.any()
+    np.testing.assert_array_equal(tri, _reference(screen, np.ones((2, 3)), 4, 4))
