@@ -28,6 +28,7 @@ __all__ = [
     "load_or_decompose",
     "pack_parts",
     "unpack_parts",
+    "as_stored",
     "save_parts",
     "load_parts",
     "decomposition_record",
@@ -334,7 +335,9 @@ def load_or_decompose(vertices, faces, config: DecomposeConfig, cache_dir: Path)
     """Cached :func:`decompose`: reuse the entry for (mesh hash, config, coacd version) or compute and store it.
 
     vertices: (V, 3) float, metres. faces: (F, 3) int. cache_dir: created when missing.
-    The entry is written atomically, so an interrupted run leaves no partial file.
+    The entry is written atomically, so an interrupted run leaves no partial file. Fresh parts are returned
+    as they are stored (float32 vertices widened again), so a run that decomposes simulates exactly the
+    parts a later run reads back.
     """
     cached = find_cached(vertices, faces, config, cache_dir)
     if cached is not None:
@@ -343,4 +346,9 @@ def load_or_decompose(vertices, faces, config: DecomposeConfig, cache_dir: Path)
     digest = mesh_hash(vertices, faces)
     path = Path(cache_dir) / f"{cache_key(digest, config)[:40]}.npz"
     save_parts(path, parts, decomposition_record(digest, config, parts))
-    return parts
+    return as_stored(parts)
+
+
+def as_stored(parts: list[ConvexPart]) -> list[ConvexPart]:
+    """The parts exactly as ``load_parts`` gives them back after ``save_parts`` (same order, values, dtypes)."""
+    return unpack_parts(pack_parts(parts))

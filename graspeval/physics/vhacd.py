@@ -20,6 +20,7 @@ from graspeval.physics.decompose import (
     DecompositionError,
     _check_mesh,
     _clean_hull,
+    as_stored,
     load_parts,
     mesh_hash,
     save_parts,
@@ -128,7 +129,7 @@ def vhacd_parts(vertices: np.ndarray, faces: np.ndarray, config: VhacdConfig = V
     """Cached :func:`vhacd_decompose`: computed once per (mesh hash, parameters, pybullet version).
 
     cache_dir: default ``graspeval.assets.objects.default_cache_dir()``. The entry is written
-    atomically; a corrupt or mismatching one is recomputed.
+    atomically; a corrupt or mismatching one is recomputed. Fresh parts are returned as stored.
     """
     if cache_dir is None:
         from graspeval.assets.objects import default_cache_dir
@@ -146,4 +147,4 @@ def vhacd_parts(vertices: np.ndarray, faces: np.ndarray, config: VhacdConfig = V
             pass
     parts = vhacd_decompose(vertices, faces, config)
     save_parts(path, parts, {**record, "n_parts": len(parts)})
-    return parts
+    return as_stored(parts)  # what a later run reads back, so both runs simulate the same parts

@@ -124,6 +124,9 @@ def test_cache_hit_does_not_call_coacd(l_shape, tmp_path, counting_coacd):
     # Greedy reduction: coacd returns full hulls, reduced to max_ch_vertex afterwards.
     assert counting_coacd[0]["max_ch_vertex"] == 64 and counting_coacd[0]["decimate"] is False
     assert len(first) == len(second)
+    for a, b in zip(first, second):  # a fresh decomposition is exactly what the cache gives back
+        assert a.vertices.dtype == b.vertices.dtype and a.faces.dtype == b.faces.dtype
+        assert a.vertices.tobytes() == b.vertices.tobytes() and a.faces.tobytes() == b.faces.tobytes()
     files = list(tmp_path.iterdir())
     assert len(files) == 1 and files[0].suffix == ".npz"
     assert dec.find_cached(*l_shape, cfg, tmp_path) is not None

@@ -49,7 +49,8 @@ def test_cached_once_then_read_back(tmp_path, monkeypatch):
     again = vhacd_parts(v, f, cache_dir=tmp_path)
     assert len(again) == len(first)
     for a, b in zip(first, again):
-        np.testing.assert_allclose(a.vertices, b.vertices, atol=1e-7)  # stored as float32
+        # the fresh parts are returned as stored, so cold and warm runs simulate the same bytes
+        assert a.vertices.tobytes() == b.vertices.tobytes() and a.faces.tobytes() == b.faces.tobytes()
 
 
 def test_key_depends_on_parameters_mesh_and_pybullet_version(tmp_path, monkeypatch):
