@@ -86,6 +86,8 @@ def evaluate_cmd(pred: Path = typer.Argument(..., help="Prediction file (schema 
                  pd_mode: str = typer.Option("default", "--pd-mode", help="default | ray-parity | cpf"),
                  siv_mode: str = typer.Option("solid", "--siv-mode", help="solid | legacy-surface"),
                  siv_exact: bool = typer.Option(False, "--siv-exact", help="Also siv_exact_cm3: exact intersection volume by mesh booleans (watertight objects)."),
+                 sd_jitter: int = typer.Option(0, "--sd-jitter", min=0, help="K extra SD simulations per sample with the scene translated by sub-millimetre offsets: SD's own noise."),
+                 seed: int = typer.Option(0, "--seed", help="Seed of the --sd-jitter offsets."),
                  no_progress: bool = typer.Option(False, "--no-progress", help="No progress bar.")) -> None:
     """Score predictions: PD, SIV, contact (and SD); with --gt also MPJPE, MPVPE, F-scores, AUC."""
     from graspeval.evaluate import EvaluateConfig, evaluate
@@ -97,7 +99,7 @@ def evaluate_cmd(pred: Path = typer.Argument(..., help="Prediction file (schema 
         config = EvaluateConfig(penetration=PenetrationConfig(pd_mode=pd_mode, siv_mode=siv_mode),
                                 objects_dir=objects, mano_dir=mano_dir, workers=workers,
                                 skip_invalid=skip_invalid, simulate=not no_sim, progress=not no_progress,
-                                siv_exact=siv_exact)
+                                siv_exact=siv_exact, sd_jitter=sd_jitter, seed=seed)
         doc = evaluate(pred, out, gt, config)
     except SchemaError as err:
         _fail([str(p) for p in err.problems])
@@ -119,6 +121,8 @@ def sd_cmd(pred: Path = typer.Argument(..., help="Prediction file (schema v1 .np
            failure_value: Optional[float] = typer.Option(None, "--failure-value", help="SD in metres given to a failed sample (GraspTTA: 0.10); failures are still counted."),
            stable_threshold: float = typer.Option(2.0, "--stable-threshold", help="Cross-check: stable when SD < this, cm."),
            skip_invalid: bool = typer.Option(False, "--skip-invalid", help="Simulate the valid samples; list the others in metrics.json."),
+           sd_jitter: int = typer.Option(0, "--sd-jitter", min=0, help="K extra pybullet runs per sample with the scene translated by sub-millimetre offsets: SD's own noise."),
+           seed: int = typer.Option(0, "--seed", help="Seed of the --sd-jitter offsets."),
            no_progress: bool = typer.Option(False, "--no-progress", help="No progress bar.")) -> None:
     """Simulation Displacement alone: pybullet (obman protocol) and the MuJoCo cross-check."""
     from graspeval.io import SchemaError
@@ -129,7 +133,7 @@ def sd_cmd(pred: Path = typer.Argument(..., help="Prediction file (schema v1 .np
         config = SDRunConfig(engines=parse_engines(engines), protocol=protocol, hand_geometry=hand_geometry,
                              failure_value_m=failure_value, stable_threshold_cm=stable_threshold, workers=workers,
                              scheduler=scheduler, objects_dir=objects, mano_dir=mano_dir,
-                             skip_invalid=skip_invalid, progress=not no_progress)
+                             skip_invalid=skip_invalid, progress=not no_progress, sd_jitter=sd_jitter, seed=seed)
         doc = run_sd(pred, out, config)
     except SchemaError as err:
         _fail([str(p) for p in err.problems])

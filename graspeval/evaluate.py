@@ -32,6 +32,8 @@ class EvaluateConfig:
     progress: bool = True  # progress bar on stderr
     report: bool = True  # write report.md + report.html (graspeval report DIR rebuilds them)
     siv_exact: bool = False  # also siv_exact_cm3 by manifold3d booleans (watertight objects only)
+    sd_jitter: int = 0  # K extra pybullet runs per sample with the scene translated (graspeval.physics.jitter)
+    seed: int = 0  # the jitter offsets' seed
 
 
 def _read(path: Path, config: EvaluateConfig) -> HandSet:
@@ -191,7 +193,7 @@ def evaluate(pred_path: str | Path, out_dir: str | Path, gt_path: str | Path | N
     elif simulator is None:  # the obman protocol with the MuJoCo cross-check (graspeval sd for options)
         from graspeval.physics.simulator import make_simulator
 
-        simulator = make_simulator(pred.hand_model, config.mano_dir)
+        simulator = make_simulator(pred.hand_model, config.mano_dir, jitter=config.sd_jitter, seed=config.seed)
     faces, faces_closed, closed, topo = _closed_faces(pred, config.mano_dir)
     jobs = _jobs(pred, gt, _joints(pred, topo), None if gt is None else _joints(gt, topo), set(reasons))
     protocol = _protocol(config, pred, closed, gt is not None, simulator)

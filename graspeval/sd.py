@@ -30,6 +30,8 @@ class SDRunConfig:
     report: bool = True  # write report.md + report.html (graspeval report DIR rebuilds them)
     skip_invalid: bool = False
     progress: bool = True
+    sd_jitter: int = 0  # K extra pybullet runs per sample with the scene translated (graspeval.physics.jitter)
+    seed: int = 0  # the jitter offsets' seed
 
 
 def parse_engines(text: str) -> tuple[str, ...]:
@@ -66,7 +68,7 @@ def run_sd(pred_path: str | Path, out_dir: str | Path, config: SDRunConfig = SDR
     simulator = make_simulator(pred.hand_model, config.mano_dir, engines=config.engines, protocol=config.protocol,
                                hand_geometry=config.hand_geometry, failure_value_m=config.failure_value_m,
                                stable_threshold_cm=config.stable_threshold_cm, config=config.sim,
-                               cache_dir=config.cache_dir)
+                               cache_dir=config.cache_dir, jitter=config.sd_jitter, seed=config.seed)
     faces = pred.hand_faces if pred.hand_model == "custom" else load_topology(pred.hand_model, config.mano_dir).faces
     jobs = _jobs(pred, None, None, None, set(reasons))
     protocol = {"command": "sd", "hand_model": pred.hand_model, "simulation": simulator.protocol}

@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 
 from graspeval.physics.config import SimConfig
+from graspeval.physics.jitter import JITTER_MAX_OFFSET_M, jitter_offsets, sample_jitter, translate_scene
 
 __all__ = [
     "ENGINES",
@@ -70,6 +71,9 @@ class SDSimulator:
     the same convex hand parts. Failures never raise: each engine's typed error is returned in
     ``sim_error`` ("engine: ErrorType: reason"); with ``failure_value_m`` a failed sd_cm is replaced by
     that value (GraspTTA's 0.10 m) and the error is still returned, so the report counts it.
+    With ``jitter`` K > 0 the pybullet run is repeated K times with the whole scene translated by
+    sub-millimetre offsets from ``seed`` (``graspeval.physics.jitter``): sd_jitter_cm (K values),
+    sd_jitter_std_cm, sd_jitter_range_cm and sd_verdict_flips are added.
     """
 
     config: SimConfig = SimConfig()
@@ -79,6 +83,9 @@ class SDSimulator:
     failure_value_m: float | None = None  # metres; None: a failed sample has no SD
     stable_threshold_cm: float = STABLE_THRESHOLD_CM  # cross-check: stable when SD < this, cm
     cache_dir: str | None = None  # decomposition cache (default graspeval.assets.objects.default_cache_dir)
+    jitter: int = 0  # --sd-jitter K: K extra pybullet runs per sample, the scene translated (physics/jitter.py)
+    jitter_max_offset_m: float = JITTER_MAX_OFFSET_M  # per axis, metres
+    seed: int = 0  # the jitter offsets' seed
 
     def __post_init__(self) -> None:
         bad = [e for e in self.engines if e not in ENGINES]
@@ -88,6 +95,10 @@ class SDSimulator:
             raise ValueError(f"protocol: expected one of {PROTOCOLS}, got {self.protocol_name!r}")
         if self.failure_value_m is not None and not (np.isfinite(self.failure_value_m) and self.failure_value_m >= 0):
             raise ValueError(f"failure_value: expected a finite value >= 0 in metres, got {self.failure_value_m}")
+        jitter_offsets(self.jitter, self.seed, self.jitter_max_offset_m)  # raises ValueError naming the option
+        if self.jitter and "pybullet" not in self.engines:
+            raise ValueError("--sd-jitter: re-runs the pybullet protocol, expected 'pybullet' in --engines, "
+                             f"got {','.join(self.engines)}")
 
     @property
     def screening(self) -> bool:
@@ -106,12 +117,28 @@ class SDSimulator:
         doc["gravity_axis"] = list(doc["gravity_axis"])
         doc["mujoco_solref"], doc["mujoco_solimp"] = list(doc["mujoco_solref"]), list(doc["mujoco_solimp"])
         doc["mode"] = SCREENING_NOTE if self.screening else "protocol"
+        if self.jitter:  # only then, so that runs without jitter keep their protocol record
+            doc["jitter"] = {"k": self.jitter, "max_offset_m": self.jitter_max_offset_m, "seed": self.seed,
+                             "offsets_m": jitter_offsets(self.jitter, self.seed, self.jitter_max_offset_m).tolist(),
+                             "what": "whole scene translated; pybullet sd_cm re-run per offset"}
         return doc
 
     def _labels(self, n_verts: int) -> np.ndarray | None:
         if self.hand_labels is None or len(self.hand_labels) != n_verts:
             return None
         return self.hand_labels
+
+    def _jitter(self, sd_cm: float, run, hand_verts: np.ndarray, object_pose: np.ndarray,
+                errors: list[str]) -> dict[str, Any]:
+        """sd_jitter_* of one sample: ``run(hand_verts, object_pose)`` per offset (physics/jitter.py)."""
+        values: list[float | None] = []
+        for k, offset in enumerate(jitter_offsets(self.jitter, self.seed, self.jitter_max_offset_m)):
+            try:
+                values.append(100.0 * run(*translate_scene(hand_verts, object_pose, offset)).sd_m)
+            except Exception as err:  # a failed re-run is recorded and left out of the spread
+                errors.append(_reason(f"pybullet jitter {k + 1}", err))
+                values.append(None)
+        return sample_jitter(sd_cm, values, self.stable_threshold_cm)
 
     def __call__(self, hand_verts: np.ndarray, hand_faces: np.ndarray, model: Any,
                  object_pose: np.ndarray) -> dict[str, Any]:
@@ -140,6 +167,12 @@ class SDSimulator:
                 out[name] = 100.0 * run().sd_m
             except Exception as err:  # every failure is recorded per sample with its reason
                 errors.append(_reason(engine, err))
+        if self.jitter and out["sd_cm"] is not None:
+            def rerun(hv: np.ndarray, pose: np.ndarray):
+                return _session(self.config).simulate(hv, hand_faces, parts, pose, object_key=key, object_com=com,
+                                                      hand_labels=labels)
+
+            out |= self._jitter(out["sd_cm"], rerun, hand_verts, object_pose, errors)
         if self.screening and out["sd_cm"] is not None:
             out["sd_convex_hand_cm"] = out["sd_cm"]
         if out["sd_cm"] is None and "pybullet" in self.engines and self.failure_value_m is not None:
@@ -161,9 +194,11 @@ def hand_labels_for(hand_model: str, mano_dir: str | Path | None = None) -> np.n
 def make_simulator(hand_model: str, mano_dir: str | Path | None = None, *, engines=ENGINES,
                    protocol: str = "obman", hand_geometry: str = "concave",
                    failure_value_m: float | None = None, stable_threshold_cm: float = STABLE_THRESHOLD_CM,
-                   config: SimConfig = SimConfig(), cache_dir: str | Path | None = None) -> SDSimulator:
+                   config: SimConfig = SimConfig(), cache_dir: str | Path | None = None, jitter: int = 0,
+                   jitter_max_offset_m: float = JITTER_MAX_OFFSET_M, seed: int = 0) -> SDSimulator:
     """The SD hook for a prediction file's hand model, with the ``obman`` protocol by default."""
     return SDSimulator(config=dataclasses.replace(config, hand_geometry=hand_geometry), engines=tuple(engines),
                        protocol_name=protocol, hand_labels=hand_labels_for(hand_model, mano_dir),
                        failure_value_m=failure_value_m, stable_threshold_cm=float(stable_threshold_cm),
-                       cache_dir=None if cache_dir is None else str(cache_dir))
+                       cache_dir=None if cache_dir is None else str(cache_dir), jitter=int(jitter),
+                       jitter_max_offset_m=float(jitter_max_offset_m), seed=int(seed))

@@ -10,6 +10,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from graspeval.physics.jitter import jitter_comparison
 from graspeval.report.bootstrap import paired_bootstrap_ci
 from graspeval.report.rundir import METRIC_BY_KEY, METRICS, RunData
 
@@ -30,7 +31,9 @@ __all__ = [
 COMPARE_SCHEMA = "graspeval.compare/1"
 # Protocol entries that describe the input rather than how numbers are computed (a MANO and an
 # open-hand method are comparable), and free text that says what the other entries already say.
-PROTOCOL_IGNORED = ("hand_model", "closed_hand", "simulation_status", "accuracy.joints", "contact_iou")
+# --sd-jitter adds re-runs beside sd_cm without changing it, so runs with and without it compare.
+PROTOCOL_IGNORED = ("hand_model", "closed_hand", "simulation_status", "accuracy.joints", "contact_iou",
+                    "simulation.jitter")
 ERR_GATE_SYNTAX = ("--fail-on {text!r}: expected METRIC:+X (absolute, in the metric's report unit) or "
                    "METRIC:+X% (relative to the baseline), e.g. sd_cm:+5% or pd_mm:+0.5")
 ERR_GATE_METRIC = "--fail-on {text!r}: unknown metric {metric!r}; known: {known}"
@@ -233,6 +236,8 @@ def compare_runs(runs: Sequence[RunData], config: CompareConfig = CompareConfig(
         "differences": {names[i]: _differences(base, runs[i]) for i in others},
         "paired": {names[i]: _paired(base, runs[i], config) for i in others},
     }
+    result["sd_jitter"] = {names[i]: jitter_comparison(base.metrics.get("sd_jitter"), runs[i].metrics.get("sd_jitter"),
+                                                       result["differences"][names[i]]["sd_cm"]["diff"]) for i in others}
     result["gates"] = evaluate_gates(result, config.gates)
     result["gates_spec"] = [asdict(g) for g in config.gates]
     return result

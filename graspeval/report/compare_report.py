@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from graspeval.report.compare import ZERO_TOL
+from graspeval.report.jitter_section import compare_jitter_blocks
 from graspeval.report.markdown import Block, Bullets, Figure, Heading, Paragraph, Table, fmt_value
 from graspeval.report.rundir import METRIC_BY_KEY, METRICS
 
@@ -116,7 +117,7 @@ def build_compare_report(result: Mapping[str, Any]) -> list[Block]:
     """Title, runs, gate results, the metric table, paired intervals and the Pareto plot."""
     title = f"graspeval compare: {', '.join(r['name'] for r in result['runs'])}"
     return ([Heading(title, 1)] + _runs_block(result) + _gates_block(result) + _metrics_block(result)
-            + _paired_block(result) + _pareto_block(result))
+            + _paired_block(result) + compare_jitter_blocks(result) + _pareto_block(result))
 
 
 def write_compare(result: Mapping[str, Any], out_dir: str | Path) -> tuple[Path, Path, Path]:

@@ -39,7 +39,7 @@ _MEANS = {
 SAMPLE_COLUMNS = ("sample_id", "object_id", "status", "error", "mpjpe_cm", "mpvpe_cm", "rr_mpjpe_cm",
                   "rr_mpvpe_cm", "pa_mpjpe_cm", "pa_mpvpe_cm", "f5", "f15", "pd_mm", "siv_cm3",
                   "siv_exact_cm3", "in_contact", "contact_iou", "n_inside", "sd_cm", "sd_mujoco_cm", "sd_convex_hand_cm",
-                  "sim_error")
+                  "sim_error", "sd_jitter_std_cm", "sd_jitter_range_cm", "sd_verdict_flips")
 AUC_ZERO_M = 1e-12  # joint errors below this (float noise of the alignment, ~1e-16 m) count as exactly 0
 STABLE_THRESHOLD_CM = 2.0  # PROTOCOLS.md: the engines agree when both are below or both above
 
@@ -134,6 +134,7 @@ def write_metrics(out_dir: str | Path, results: Sequence[Any], object_ids: Mappi
         invalid: [{"sample_id", "reasons"}] for samples skipped before evaluation.
     """
     from graspeval.physics.crosscheck import crosscheck_summary
+    from graspeval.physics.jitter import run_jitter_summary
 
     out_dir = Path(out_dir)
     ok = [r.metrics for r in results if r.status == "ok"]
@@ -151,6 +152,8 @@ def write_metrics(out_dir: str | Path, results: Sequence[Any], object_ids: Mappi
     doc |= aggregate(ok, threshold)
     doc["sd_crosscheck"] = crosscheck_summary(
         [{"sample_id": r.sample_id, **r.metrics} for r in results if r.status == "ok"], threshold)
+    jitter = simulation.get("jitter") or {}
+    doc["sd_jitter"] = run_jitter_summary(ok, int(jitter.get("k", 0)), float(jitter.get("max_offset_m", 0.0)))
     doc["protocol"] = dict(protocol)
     doc["invalid"] = [dict(i) for i in invalid]
     doc["failed"] = [{"sample_id": r.sample_id, "error": r.error} for r in results if r.status != "ok"]

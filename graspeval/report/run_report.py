@@ -9,6 +9,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from graspeval.report.crosscheck_section import BENCHMARKS_PATH, crosscheck_blocks, is_screening, screening_note
+from graspeval.report.jitter_section import jitter_blocks
 from graspeval.report.markdown import Block, Bullets, Figure, Gallery, Heading, Paragraph, Table, fmt_value
 from graspeval.report.rundir import METRIC_BY_KEY, METRICS, RunData, load_run
 
@@ -185,7 +186,7 @@ def build_run_report(run: RunData, k_worst: int = 8, benchmarks_path: str | Path
     """
     return ([Heading(f"graspeval report: {run.name}", 1)] + screening_note(run, benchmarks_path) + _summary(run)
             + _headline(run) + _per_object(run) + _distributions(run) + _worst(run, k_worst)
-            + crosscheck_blocks(run, k_worst) + _problems(run) + _protocol(run))
+            + crosscheck_blocks(run, k_worst) + jitter_blocks(run) + _problems(run) + _protocol(run))
 
 
 def write_report(run_dir: str | Path, k_worst: int = 8) -> tuple[Path, Path]:

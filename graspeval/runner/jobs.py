@@ -147,6 +147,7 @@ def _simulate(spec: WorkerSpec, job: SampleJob, model: Any) -> dict[str, Any]:
         value = values.get(key)
         out[key] = None if value is None else float(value)
     out["sim_error"] = values.get("sim_error")
+    out |= {k: v for k, v in values.items() if k.startswith("sd_jitter") or k == "sd_verdict_flips"}  # --sd-jitter
     return out
 
 
