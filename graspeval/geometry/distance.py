@@ -12,6 +12,7 @@ __all__ = ["SurfaceIndex", "SurfaceDistance", "build_surface_index", "closest_po
 
 _SEED_TRIANGLES = 8  # nearest centroids whose exact distances give each point's upper bound
 _PAIR_BUDGET = 1_000_000
+_MAX_SIZE_CLASS = 8  # triangles up to 2^8 times the median radius get a class of their own, larger ones share
 
 
 @dataclass(frozen=True, eq=False)
@@ -27,6 +28,11 @@ class SurfaceIndex:
     centroid_tree: cKDTree
     radius: np.ndarray
     vertex_tree: cKDTree
+    # (triangle ids, cKDTree over their centroids, their largest radius) per size class, so that a few
+    # large triangles (procedural meshes) do not widen every point's search to the whole mesh
+    groups: tuple[tuple[np.ndarray, cKDTree, float], ...] = ()
+    box_lo: np.ndarray | None = None  # (F, 3) float64 metres, each triangle's axis-aligned bounding box
+    box_hi: np.ndarray | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -55,7 +61,19 @@ def build_surface_index(vertices: np.ndarray, faces: np.ndarray) -> SurfaceIndex
     tris = vertices[faces.astype(np.int64)]
     centroid = tris.mean(axis=1)
     radius = np.linalg.norm(tris - centroid[:, None], axis=2).max(axis=1)
-    return SurfaceIndex(tris, cKDTree(centroid), radius, cKDTree(vertices))
+    return SurfaceIndex(tris, cKDTree(centroid), radius, cKDTree(vertices), _size_groups(centroid, radius),
+                        tris.min(axis=1), tris.max(axis=1))
+
+
+def _size_groups(centroid: np.ndarray, radius: np.ndarray) -> tuple[tuple[np.ndarray, cKDTree, float], ...]:
+    """Triangles in classes of bounding radius a factor 2 apart (relative to the median), one tree each."""
+    scale = max(float(np.median(radius)), 1e-12)
+    cls = np.clip(np.floor(np.log2(np.maximum(radius, 1e-12) / scale)), -1, _MAX_SIZE_CLASS).astype(np.int64)
+    groups = []
+    for c in np.unique(cls):
+        ids = np.flatnonzero(cls == c)
+        groups.append((ids, cKDTree(centroid[ids]), float(radius[ids].max())))
+    return tuple(groups)
 
 
 def closest_points_on_triangles(points: np.ndarray, tris: np.ndarray) -> np.ndarray:
@@ -120,6 +138,20 @@ def _pair_min(points, tris, pi, ti, m):
     return best_d, best_q, best_t
 
 
+def _candidates(index: SurfaceIndex, points: np.ndarray, keep: np.ndarray,
+                upper: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(point ids, triangle ids) of every triangle whose bounding sphere may come within ``upper``."""
+    groups = index.groups or ((np.arange(len(index.tris)), index.centroid_tree, float(index.radius.max())),)
+    pis, tis = [], []
+    for ids, tree, rmax in groups:
+        balls = tree.query_ball_point(points, upper + rmax)
+        counts = np.fromiter((len(b) for b in balls), dtype=np.int64, count=len(points))
+        local = np.fromiter((t for b in balls for t in b), dtype=np.int64, count=int(counts.sum()))
+        pis.append(np.repeat(keep, counts))
+        tis.append(ids[local])
+    return np.concatenate(pis), np.concatenate(tis)
+
+
 def surface_distance(
     points: np.ndarray, index: SurfaceIndex, max_distance_m: float = np.inf
 ) -> SurfaceDistance:
@@ -150,11 +182,12 @@ def surface_distance(
     upper, _, _ = _pair_min(points, index.tris, np.repeat(np.arange(m), k), seed.ravel(), m)
     lower = cdist[:, 0] - index.radius.max()  # no triangle is nearer than this
     keep = np.flatnonzero(lower <= max(max_distance_m, upper.min()))
-    balls = index.centroid_tree.query_ball_point(points[keep], upper[keep] + index.radius.max())
-    counts = np.fromiter((len(b) for b in balls), dtype=np.int64, count=len(keep))
-    ti = np.fromiter((t for b in balls for t in b), dtype=np.int64, count=int(counts.sum()))
-    pi = np.repeat(keep, counts)
+    pi, ti = _candidates(index, points[keep], keep, upper[keep])
     cand = np.linalg.norm(points[pi] - index.tris[ti].mean(axis=1), axis=1) - index.radius[ti]
+    if index.box_lo is not None:  # the box is the tighter bound for long thin triangles
+        p = points[pi]
+        gap = np.maximum(index.box_lo[ti] - p, 0.0) + np.maximum(p - index.box_hi[ti], 0.0)
+        cand = np.maximum(cand, np.linalg.norm(gap, axis=1))
     ok = cand <= upper[pi]
     d, q, t = _pair_min(points, index.tris, pi[ok], ti[ok], m)
     far = np.setdiff1d(np.arange(m), keep)
