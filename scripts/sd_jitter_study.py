@@ -41,7 +41,7 @@ def main(argv=None) -> None:
         lo, hi = j["mean_sd_ci95_cm"]
         reps = ", ".join(f"{v:.3f}" for v in j["replicate_mean_sd_cm"] or [])
         rows.append(f"| {label} | {j['n']} | {j['n_flips']} ({j['flip_rate']:.1%}) | {j['mean_sd_cm']:.3f} | "
-                    f"[{lo:.3f}, {hi:.3f}] | {j['median_std_cm']:.4f} | {j['max_range_cm']:.2f} | {reps} | {wall:.0f} s |")
+                    f"[{lo:.3f}, {hi:.3f}] | {j['median_std_cm']:.2g} | {j['max_range_cm']:.2f} | {reps} | {wall:.0f} s |")
     md = (f"Protocol `{args.protocol}` (pybullet), K = {args.k} extra runs per sample, offsets uniform in "
           f"[-0.5, 0.5] mm per axis from seed {args.seed}; the same offsets for every sample.\n"
           f"Command: `.venv/bin/python scripts/sd_jitter_study.py --k {args.k} --seed {args.seed} "
