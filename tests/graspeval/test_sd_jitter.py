@@ -121,3 +121,13 @@ def test_sd_command_with_jitter_reports_and_compares(tmp_path):
     result = runner.invoke(app, ["sd", str(pred), "--out", str(tmp_path / "bad"), "--sd-jitter", "2",
                                  "--engines", "mujoco", "--no-progress"])
     assert result.exit_code == 2 and "--sd-jitter" in result.output and "Traceback" not in result.output
+
+
+def test_evaluate_takes_the_same_option(tmp_path):
+    pred = write_placements(tmp_path / "pred.npz", 2, seed=3)
+    result = runner.invoke(app, ["evaluate", str(pred), "--out", str(tmp_path / "run"), "--sd-jitter", "1",
+                                 "--seed", "2", "--no-progress"])
+    assert result.exit_code == 0, result.output
+    doc = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    assert doc["sd_jitter"]["k"] == 1 and doc["sd_jitter"]["n"] == 2
+    assert doc["protocol"]["simulation"]["jitter"]["offsets_m"] == jitter_offsets(1, seed=2).tolist()
