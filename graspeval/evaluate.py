@@ -33,6 +33,8 @@ class EvaluateConfig:
     report: bool = True  # write report.md + report.html (graspeval report DIR rebuilds them)
     siv_exact: bool = False  # also siv_exact_cm3 by manifold3d booleans (watertight objects only)
     preset: str = "default"  # which metrics the report leads with (graspeval.report.presets)
+    sd_jitter: int = 0  # K extra pybullet runs per sample with the scene translated (graspeval.physics.jitter)
+    seed: int = 0  # the jitter offsets' seed
 
 
 def _read(path: Path, config: EvaluateConfig) -> HandSet:
@@ -233,7 +235,7 @@ def evaluate(pred_path: str | Path, out_dir: str | Path, gt_path: str | Path | N
     elif simulator is None:  # the obman protocol with the MuJoCo cross-check (graspeval sd for options)
         from graspeval.physics.simulator import make_simulator
 
-        simulator = make_simulator(pred.hand_model, config.mano_dir)
+        simulator = make_simulator(pred.hand_model, config.mano_dir, jitter=config.sd_jitter, seed=config.seed)
     if scope[0] == "full":
         faces, faces_closed, closed, topo = _closed_faces(pred, config.mano_dir)
     else:  # no penetration, contact or simulation: the mesh's faces are not needed

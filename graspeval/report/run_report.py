@@ -9,6 +9,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from graspeval.report.crosscheck_section import BENCHMARKS_PATH, crosscheck_blocks, is_screening, screening_note
+from graspeval.report.jitter_section import jitter_blocks
 from graspeval.report.markdown import Block, Bullets, Figure, Gallery, Heading, Paragraph, Table, fmt_value
 from graspeval.report.presets import PRESETS, resolve_preset
 from graspeval.report.rundir import METRIC_BY_KEY, METRICS, RunData, load_run
@@ -223,17 +224,17 @@ def _worst(run: RunData, k: int) -> list[Block]:
     if kind != "full":
         return [Heading("Worst samples"), Paragraph(f"No pictures: a {kind} evaluation has no penetration or "
                                                     "simulation to rank samples by, nor an object to draw.", note=True)]
-    pictures, why = worst_sample_pictures(run, k)
+    pictures = worst_sample_pictures(run, k)
     by = "SD" if run.simulated else "PD (not simulated)"
     blocks: list[Block] = [Heading(f"The {k} worst samples by {by}"),
                            Paragraph("Hand (skin colour; red: vertices inside the object) and object in the "
                                      "camera frame, seen along the camera axis and from the side (+x); parts of "
                                      "the hand hidden by the object show through it, faded.", note=True)]
-    if why:
-        return blocks + [Paragraph(why)]
+    if pictures.unavailable:
+        return blocks + [Paragraph(pictures.unavailable)]
     figs = tuple(Figure(png, f"worst_{i + 1}", f"sample {s.sample_id}", f"#{i + 1} {s.caption()}")
-                 for i, (s, png) in enumerate(pictures))
-    return blocks + [Gallery(figs)]
+                 for i, (s, png) in enumerate(pictures.drawn))
+    return blocks + [Gallery(figs)] + [Paragraph(n, note=True) for n in pictures.notes]
 
 
 def _problems(run: RunData) -> list[Block]:
@@ -254,8 +255,9 @@ def build_run_report(run: RunData, k_worst: int = 8, benchmarks_path: str | Path
     benchmarks_path: reports/benchmarks.md, whose convex-vs-protocol study a screening run's note quotes.
     """
     return ([Heading(f"graspeval report: {run.name}", 1)] + penetration_note(run)
-            + screening_note(run, benchmarks_path) + _summary(run) + _headline(run) + _per_object(run) + _distributions(run) + _worst(run, k_worst)
-            + crosscheck_blocks(run, k_worst) + _problems(run) + _protocol(run))
+            + screening_note(run, benchmarks_path) + _summary(run) + _headline(run) + _per_object(run)
+            + _distributions(run) + _worst(run, k_worst) + crosscheck_blocks(run, k_worst) + jitter_blocks(run)
+            + _problems(run) + _protocol(run))
 
 
 def write_report(run_dir: str | Path, k_worst: int = 8) -> tuple[Path, Path]:
