@@ -12,7 +12,7 @@ import importlib.resources
 import os
 from pathlib import Path
 
-__all__ = ["REPO_ROOT", "IN_CHECKOUT", "ASSETS_DIR", "HANDS_DIR", "OBJECTS_DIR", "mano_dir_from_env"]
+__all__ = ["REPO_ROOT", "IN_CHECKOUT", "ASSETS_DIR", "HANDS_DIR", "OBJECTS_DIR", "MODELS_DIR", "mano_dir_from_env"]
 
 ASSETS_PACKAGE = "uvgrasp_assets"  # the import name setup.py gives to assets/ in the wheel
 
@@ -39,6 +39,7 @@ ASSETS_DIR = Path(os.environ["UVGRASP_ASSETS_DIR"]) if os.environ.get("UVGRASP_A
     else _bundled_assets_dir()
 HANDS_DIR = ASSETS_DIR / "hands"
 OBJECTS_DIR = ASSETS_DIR / "objects"
+MODELS_DIR = ASSETS_DIR / "models"  # committed checkpoints (uvmodel reads them; graspeval never does)
 
 
 def mano_dir_from_env() -> Path | None:
