@@ -3,7 +3,8 @@
 ``assets/`` stays at the top of the source tree (scripts, tests and `make demo` read it there) and is
 installed as the package ``uvgrasp_assets`` (graspeval.paths finds it with importlib.resources). Only
 what the code reads at run time is shipped: the hand models and the object library with its convex
-decompositions, textures and licence notes, and the trained checkpoints (assets/models); not the demo split, the reports or the build scripts.
+decompositions, textures and licence notes; not the demo split, the reports, the build scripts or the
+trained checkpoints (assets/models, 25 MB: a checkout's; graspeval users should not carry them).
 """
 
 from setuptools import find_packages, setup
@@ -13,7 +14,6 @@ ASSET_FILES = [
     "hands/README.md", "hands/*.npz", "hands/*.png",
     "objects/README.md", "objects/*/meta.json", "objects/*/mesh.npz", "objects/*/texture.jpg",
     "objects/*/convex.npz", "objects/*/convex.json",
-    "models/README.md", "models/*.pt",
 ]
 
 setup(

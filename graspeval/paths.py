@@ -39,7 +39,7 @@ ASSETS_DIR = Path(os.environ["UVGRASP_ASSETS_DIR"]) if os.environ.get("UVGRASP_A
     else _bundled_assets_dir()
 HANDS_DIR = ASSETS_DIR / "hands"
 OBJECTS_DIR = ASSETS_DIR / "objects"
-MODELS_DIR = ASSETS_DIR / "models"  # committed checkpoints (uvmodel reads them; graspeval never does)
+MODELS_DIR = ASSETS_DIR / "models"  # committed checkpoints: in a checkout only (the wheel leaves them out)
 
 
 def mano_dir_from_env() -> Path | None:

@@ -141,6 +141,16 @@ def _load_npz(path: Path) -> dict[str, np.ndarray]:
     return out
 
 
+def _sample_count(arrays: Mapping[str, np.ndarray], path: str) -> tuple[int, Problem | None]:
+    """N from ``sample_id``, or the problem with it (not a 1-D str array, or empty)."""
+    sid = arrays["sample_id"]
+    if sid.ndim != 1 or sid.dtype.kind not in "US":
+        return 0, Problem(path, "sample_id", f"expected (N,) str, got {_describe(sid)}")
+    if sid.shape[0] == 0:
+        return 0, Problem(path, "sample_id", "expected at least one sample, got 0")
+    return int(sid.shape[0]), None
+
+
 def _check_file_level(arrays: Mapping[str, np.ndarray], path: str, n_verts: int | None) -> list[Problem]:
     """Problems that make the whole file unusable: missing keys, shapes, dtypes."""
     p: list[Problem] = []
@@ -152,12 +162,9 @@ def _check_file_level(arrays: Mapping[str, np.ndarray], path: str, n_verts: int 
             p.append(Problem(path, key, "missing (required keys: " + ", ".join(REQUIRED_KEYS) + ")"))
     if p:
         return p
-    sid = arrays["sample_id"]
-    if sid.ndim != 1 or sid.dtype.kind not in "US":
-        return [Problem(path, "sample_id", f"expected (N,) str, got {_describe(sid)}")]
-    n = sid.shape[0]
-    if n == 0:
-        return [Problem(path, "sample_id", "expected at least one sample, got 0")]
+    n, problem = _sample_count(arrays, path)
+    if problem:
+        return [problem]
     hm = arrays["hand_model"]
     if hm.shape != () or hm.dtype.kind not in "US":
         p.append(Problem(path, "hand_model", f"expected a () str, got {_describe(hm)}"))
@@ -193,12 +200,9 @@ def _check_reduced(arrays: Mapping[str, np.ndarray], path: str, n_verts: int | N
         p.append(Problem(path, missing, "missing: object_id and object_pose come together"))
     if p:
         return p
-    sid = arrays["sample_id"]
-    if sid.ndim != 1 or sid.dtype.kind not in "US":
-        return [Problem(path, "sample_id", f"expected (N,) str, got {_describe(sid)}")]
-    n = sid.shape[0]
-    if n == 0:
-        return [Problem(path, "sample_id", "expected at least one sample, got 0")]
+    n, problem = _sample_count(arrays, path)
+    if problem:
+        return [problem]
     hv = arrays.get("hand_verts")
     expect = {"hand_joints": ((n, 21, 3), "f", f"({n}, 21, 3) float"),
               "object_id": ((n,), "US", f"({n},) str"), "object_pose": ((n, 4, 4), "f", f"({n}, 4, 4) float")}
