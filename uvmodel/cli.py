@@ -215,6 +215,73 @@ def train_rgb2uv(
                f"best validation score {summary.best_score:.3f}; {out}/best.pt", highlight=False)
 
 
+def _train_vae(kind: str, data: Path, maps: Optional[Path], val: Optional[Path], val_maps: Optional[Path], out: Path,
+               preset: str, epochs, batch_size, lr, device, seed, workers, noise, pene_region) -> None:
+    from uvmodel.train.checkpoint import CheckpointError
+    from uvmodel.train.commands import run_train_vae
+
+    for name, folder in (("--data", data), ("--val", val)):
+        if folder is not None and not (folder / "index.json").is_file():
+            _fail(f"{name}: {str(folder)!r} is not a dataset folder (no index.json)")
+    for name, path in (("--maps", maps), ("--val-maps", val_maps)):
+        if path is not None and not path.is_file():
+            _fail(f"{name}: {str(path)!r} is not a file (`uvmodel predict --save-maps` writes one)")
+    if pene_region not in ("contact", "all"):
+        _fail(f"--pene-region: expected contact or all, got {pene_region!r}")
+    try:
+        summary = run_train_vae(kind, data, maps, val, val_maps, out, preset, epochs=epochs, batch_size=batch_size,
+                                lr=lr, device=device, seed=seed, workers=workers, noise=noise,
+                                pene_region=pene_region, log=lambda m: _err.print(m, highlight=False))
+    except (CheckpointError, ValueError) as exc:
+        _fail(str(exc))
+    _err.print(f"trained {summary.epochs_run} epochs ({summary.steps_run} steps, {summary.seconds:.0f} s); "
+               f"best validation score {summary.best_score:.3f}; {out}/best.pt", highlight=False)
+
+
+_VAE_OPTIONS = dict(
+    data=typer.Option(..., "--data", help="Training dataset folder."),
+    maps=typer.Option(None, "--maps", help="RGB2UV's maps of --data (`uvmodel predict --save-maps`); "
+                      "default: the ground-truth maps plus noise."),
+    val=typer.Option(None, "--val", help="Validation dataset folder."),
+    val_maps=typer.Option(None, "--val-maps", help="RGB2UV's maps of --val."),
+    out=typer.Option(..., "--out", help="Run folder."),
+    preset=typer.Option("cpu", "--preset", help="paper, cpu or tiny."),
+    epochs=typer.Option(None, "--epochs", min=1), batch_size=typer.Option(None, "--batch-size", min=1),
+    lr=typer.Option(None, "--lr", min=0.0), device=typer.Option("cpu", "--device"),
+    seed=typer.Option(0, "--seed"), workers=typer.Option(0, "--workers", min=0),
+    noise=typer.Option(0.02, "--noise", min=0.0, help="Without --maps: per-vertex noise of the input map (normalised)."),
+)
+
+
+@train_app.command("graspvae")
+def train_graspvae(
+    data: Path = _VAE_OPTIONS["data"], maps: Optional[Path] = _VAE_OPTIONS["maps"],
+    val: Optional[Path] = _VAE_OPTIONS["val"], val_maps: Optional[Path] = _VAE_OPTIONS["val_maps"],
+    out: Path = _VAE_OPTIONS["out"], preset: str = _VAE_OPTIONS["preset"],
+    epochs: Optional[int] = _VAE_OPTIONS["epochs"], batch_size: Optional[int] = _VAE_OPTIONS["batch_size"],
+    lr: Optional[float] = _VAE_OPTIONS["lr"], device: str = _VAE_OPTIONS["device"], seed: int = _VAE_OPTIONS["seed"],
+    workers: int = _VAE_OPTIONS["workers"], noise: float = _VAE_OPTIONS["noise"],
+    pene_region: str = typer.Option("contact", "--pene-region", help="contact (inside test on the contact region) or all."),
+) -> None:
+    """Train GraspVAE (Hand+Object): L_P + L_grad + L_V + 0.001 L_KL + L_pene, conditioned on the object's points."""
+    _train_vae("graspvae", data, maps, val, val_maps, out, preset, epochs, batch_size, lr, device, seed, workers,
+               noise, pene_region)
+
+
+@train_app.command("handonly")
+def train_handonly(
+    data: Path = _VAE_OPTIONS["data"], maps: Optional[Path] = _VAE_OPTIONS["maps"],
+    val: Optional[Path] = _VAE_OPTIONS["val"], val_maps: Optional[Path] = _VAE_OPTIONS["val_maps"],
+    out: Path = _VAE_OPTIONS["out"], preset: str = _VAE_OPTIONS["preset"],
+    epochs: Optional[int] = _VAE_OPTIONS["epochs"], batch_size: Optional[int] = _VAE_OPTIONS["batch_size"],
+    lr: Optional[float] = _VAE_OPTIONS["lr"], device: str = _VAE_OPTIONS["device"], seed: int = _VAE_OPTIONS["seed"],
+    workers: int = _VAE_OPTIONS["workers"], noise: float = _VAE_OPTIONS["noise"],
+) -> None:
+    """Train the Hand Only VAE: the same network without the object, trained without L_pene."""
+    _train_vae("handonly", data, maps, val, val_maps, out, preset, epochs, batch_size, lr, device, seed, workers,
+               noise, "all")
+
+
 @app.command()
 def predict(
     checkpoint: Path = typer.Option(..., "--checkpoint", help="RGB2UV checkpoint (best.pt, last.pt or assets/models/rgb2uv_cpu.pt)."),

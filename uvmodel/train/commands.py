@@ -7,7 +7,7 @@ import shlex
 import sys
 from pathlib import Path
 
-__all__ = ["run_train_rgb2uv", "rgb2uv_datasets"]
+__all__ = ["run_train_rgb2uv", "run_train_vae", "rgb2uv_datasets", "vae_datasets"]
 
 
 def rgb2uv_datasets(net, augment, data: Path, val: Path | None, seed: int, mapper):
@@ -62,5 +62,67 @@ def run_train_rgb2uv(data: Path, val: Path | None, out: Path, preset: str, *, ep
             "command": "uvmodel " + " ".join(shlex.quote(a) for a in sys.argv[1:]), "preset": p.name,
             "data": str(data), "val": None if val is None else str(val), "torch": torch.__version__,
             "backbone_weights": None if backbone_weights is None else str(backbone_weights)}, indent=1) + "\n")
+    return train(task, train_set, val_set, p.train, out, progress=progress, log=log,
+                 stop_after_steps=stop_after_steps)
+
+
+def _load_maps(path: Path | None) -> dict | None:
+    """The arrays of a ``uvmodel predict --save-maps`` file (numpy, no pickles), or None."""
+    import numpy as np
+
+    if path is None:
+        return None
+    with np.load(path, allow_pickle=False) as data:
+        missing = [k for k in ("sample_id", "uv", "contact_prob", "root_depth", "image_size") if k not in data.files]
+        if missing:
+            raise ValueError(f"{path}: not a `uvmodel predict --save-maps` file (missing {', '.join(missing)})")
+        return {k: data[k] for k in data.files}
+
+
+def vae_datasets(preset, data: Path, maps: Path | None, val: Path | None, val_maps: Path | None, noise: float,
+                 seed: int, mapper):
+    """(train, val) VAEDatasets; val None: the first 32 training samples (a smoke check)."""
+    import torch
+
+    from uvmodel.train.graspvae_task import VAEDataset
+    from uvmodel.uv import SynthReader
+
+    kw = dict(image_size=preset.image_size, noise=noise, n_points=preset.net.object_points, seed=seed)
+    train_set = VAEDataset(SynthReader(data), mapper, maps=_load_maps(maps), **kw)
+    if val is None:
+        return train_set, torch.utils.data.Subset(train_set, list(range(min(32, len(train_set)))))
+    return train_set, VAEDataset(SynthReader(val), mapper, maps=_load_maps(val_maps), **kw)
+
+
+def run_train_vae(kind: str, data: Path, maps: Path | None, val: Path | None, val_maps: Path | None, out: Path,
+                  preset: str, *, epochs=None, batch_size=None, lr=None, device: str = "cpu", seed: int = 0,
+                  workers: int = 0, noise: float = 0.02, pene_region: str = "contact", progress: bool = True,
+                  log=print, stop_after_steps: int | None = None):
+    """Train GraspVAE (``kind`` "graspvae") or Hand Only ("handonly") into ``out``; resumes from out/last.pt."""
+    import json
+    import os
+
+    from uvmodel.train.graspvae_task import VAETask
+    from uvmodel.train.loop import train
+    from uvmodel.train.presets import vae_preset
+
+    if kind not in ("graspvae", "handonly"):
+        raise ValueError(f"kind: expected 'graspvae' or 'handonly', got {kind!r}")
+    p = vae_preset(preset, kind == "graspvae", epochs=epochs, batch_size=batch_size, lr=lr, device=device,
+                   seed=seed, workers=workers)
+    task = VAETask(p.net, p.image_size, pene_region=pene_region, preset=p.name,
+                   data={"maps": maps is not None, "noise": None if maps is not None else noise})
+    train_set, val_set = vae_datasets(p, data, maps, val, val_maps, noise, seed, task.mapper)
+    if val is None:
+        log("no --val: validating on the first 32 training samples (not a held-out score)")
+    if maps is None:
+        log(f"no --maps: the input maps are the ground truth plus noise ({noise} per vertex, normalised units)")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    if int(os.environ.get("RANK", 0)) == 0:
+        (out / "command.json").write_text(json.dumps({
+            "command": "uvmodel " + " ".join(shlex.quote(a) for a in sys.argv[1:]), "kind": kind, "preset": p.name,
+            "data": str(data), "maps": None if maps is None else str(maps), "val": None if val is None else str(val),
+            "val_maps": None if val_maps is None else str(val_maps), "noise": noise}, indent=1) + "\n")
     return train(task, train_set, val_set, p.train, out, progress=progress, log=log,
                  stop_after_steps=stop_after_steps)

@@ -233,6 +233,9 @@ def train(task: Task, train_set, val_set, config: TrainConfig, run_dir: str | Pa
         sums: dict[str, float] = {}
         bar = _progress(len(batches), first, f"epoch {epoch + 1}/{config.epochs}", progress and rank == 0)
         for step, batch in enumerate(_loader(train_set, batches[first:], config.workers), start=first):
+            # torch's own generator (a VAE's sampling, dropout) restarts from (seed, epoch, step, rank) at every
+            # step, so a resumed run draws what the uninterrupted one drew
+            torch.manual_seed(int(np.random.default_rng([config.seed, epoch, step, rank, 5]).integers(2 ** 62)))
             loss, parts = task.loss(net, _to_device(batch, device))
             optimizer.zero_grad(set_to_none=True)
             loss.backward()

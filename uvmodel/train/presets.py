@@ -9,7 +9,7 @@ from uvmodel.train.loop import TrainConfig
 from uvmodel.train.rgb2uv_task import LossWeights
 from uvmodel.uv.augment import AugmentConfig
 
-__all__ = ["PRESET_NAMES", "Preset", "rgb2uv_preset"]
+__all__ = ["PRESET_NAMES", "Preset", "VAEPreset", "rgb2uv_preset", "vae_preset"]
 
 PRESET_NAMES = ("paper", "cpu", "tiny")
 
@@ -53,3 +53,40 @@ def rgb2uv_preset(name: str, **overrides) -> Preset:
     train = replace(preset.train, **{k: v for k, v in overrides.items() if v is not None})
     net = replace(preset.net, root=root) if root else preset.net
     return replace(preset, train=train, net=net)
+
+
+@dataclass(frozen=True)
+class VAEPreset:
+    """A resolved GraspVAE / Hand Only preset: the network, the loop, and the crop size of the RGB2UV maps
+    it reads (the matching RGB2UV preset's image size)."""
+
+    name: str
+    net: "GraspVAEConfig"
+    train: TrainConfig
+    image_size: int
+
+
+def _vae_presets():
+    from uvmodel.nets.graspvae import GraspVAEConfig
+
+    return {
+        # the paper: latent 128, maps of the paper RGB2UV (256 px, R 256), Adam 1e-4 / 10 at 20, 40, 60
+        "paper": VAEPreset("paper", GraspVAEConfig(uv_resolution=256, latent=128),
+                           TrainConfig(epochs=80, batch_size=64, lr=1e-4, milestones=(20, 40, 60)), 256),
+        # maps of the cpu RGB2UV (64 px crops, R 32)
+        "cpu": VAEPreset("cpu", GraspVAEConfig(uv_resolution=32, latent=128, object_points=512),
+                         TrainConfig(epochs=10, batch_size=32, lr=1e-3, milestones=(8,), checkpoint_every=50), 64),
+        "tiny": VAEPreset("tiny", GraspVAEConfig(uv_resolution=16, latent=16, object_points=64,
+                                                 object_features=32, decoder_channels=(16, 16, 8, 8)),
+                          TrainConfig(epochs=2, batch_size=4, lr=1e-3, steps_per_epoch=3, checkpoint_every=2), 64),
+    }
+
+
+def vae_preset(name: str, conditioned: bool, **overrides) -> VAEPreset:
+    """The named GraspVAE (``conditioned``) or Hand Only preset, loop options overridden as ``rgb2uv_preset``."""
+    presets = _vae_presets()
+    if name not in presets:
+        raise ValueError(f"--preset: expected one of {', '.join(PRESET_NAMES)}, got {name!r}")
+    p = presets[name]
+    train = replace(p.train, **{k: v for k, v in overrides.items() if v is not None})
+    return replace(p, train=train, net=replace(p.net, conditioned=conditioned))

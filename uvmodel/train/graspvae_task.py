@@ -1,0 +1,209 @@
+"""GraspVAE and Hand Only as training tasks: their samples (input map, targets, object condition), the loss
+L_P + L_grad + L_V + 0.001 L_KL + L_pene (Hand Only: no L_pene, no object) and a validation pass."""
+
+from __future__ import annotations
+
+import functools
+import zlib
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import torch
+
+from uvmodel.nets.graspvae import GraspVAE, GraspVAEConfig
+from uvmodel.train import losses
+
+__all__ = ["PENE_REGIONS", "VAEDataset", "VAETask", "VAEWeights"]
+
+PENE_REGIONS = ("contact", "all")
+_WRIST = 0
+
+
+@dataclass(frozen=True)
+class VAEWeights:
+    """Loss weights; defaults are the paper's (Hand Only ignores ``pene``)."""
+
+    uv: float = 1.0
+    grad: float = 1.0
+    verts: float = 1.0
+    kl: float = 0.001
+    pene: float = 1.0
+
+
+@functools.lru_cache(maxsize=64)
+def _object_points(object_id: str, n: int, objects: str | None) -> np.ndarray:
+    """(n, 3) metres, model frame: the object's surface samples (seeded by its id, the same every call)."""
+    from uvmodel.data.sdf import surface_samples
+    from uvmodel.uv.dataset import library_mesh
+
+    mesh = library_mesh(objects, object_id)
+    if mesh is None:
+        raise ValueError(f"object_id: {object_id!r} is not in the object library")
+    return surface_samples(mesh[0], mesh[1], n, zlib.crc32(object_id.encode()))[0]
+
+
+class VAEDataset(torch.utils.data.Dataset):
+    """Samples for GraspVAE / Hand Only from a dataset folder, in the crop camera of RGB2UV's evaluation crop.
+
+    Input map P_hat: RGB2UV's own prediction (``maps``, from ``uvmodel predict --save-maps`` on the same
+    folder; the paper's setting) or, without maps, the ground-truth map plus per-vertex Gaussian noise of
+    ``noise`` (normalised units) drawn from (seed, epoch, index). Each item (R = the maps' resolution):
+    maps_in (4, R, R) P_hat and the atlas mask; P (3, R, R) and M (1, R, R) targets; verts (V, 3) metres;
+    K (3, 3); root_depth () true wrist depth, root_hat () the one P_hat is decoded with; object_points
+    (N, 3) metres, the object's surface samples in the camera frame relative to P_hat's wrist;
+    object_pose (4, 4); region (V,) bool, the contact region (predicted contact with maps, else the true).
+    """
+
+    def __init__(self, reader, mapper, image_size: int, maps: dict | None = None, noise: float = 0.02,
+                 n_points: int = 512, seed: int = 0) -> None:
+        from graspeval.assets.hands import load_topology
+        from uvmodel.uv import DataConfig, HandObjectDataset
+
+        self.base = HandObjectDataset(reader, DataConfig(image_size=image_size, uv_resolution=mapper.resolution,
+                                                         augment=None, texture_target=False, seed=seed),
+                                      mapper=mapper)
+        self.mapper, self.image_size, self.noise, self.n_points, self.seed = mapper, image_size, noise, n_points, seed
+        self.regressor = torch.as_tensor(np.array(load_topology(reader.hand_model).J_regressor[_WRIST]))
+        self.epoch = 0
+        self.maps, self.row, self.indices = maps, None, list(range(len(self.base)))
+        if maps is not None:
+            if int(maps["image_size"]) != image_size or maps["uv"].shape[-1] != mapper.resolution:
+                raise ValueError(f"maps: made at image size {int(maps['image_size'])}, R {maps['uv'].shape[-1]}; "
+                                 f"expected {image_size}, {mapper.resolution}")
+            # the samples are those RGB2UV predicted (all of the folder, or a part of it)
+            self.row = {str(s): i for i, s in enumerate(maps["sample_id"])}
+            where = {r["id"]: i for i, r in enumerate(reader.records)}
+            missing = [s for s in self.row if s not in where]
+            if missing:
+                raise ValueError(f"maps: {len(missing)} samples are not in the dataset folder (first {missing[0]!r})")
+            self.indices = [where[s] for s in self.row]
+
+    def __len__(self) -> int:
+        return len(self.indices)
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = int(epoch)
+
+    def __getitem__(self, index: int) -> dict:
+        from uvmodel.uv.camera import uvd_to_xyz
+
+        item = self.base[self.indices[index]]
+        P, M = item["P"], item["M"]
+        if self.maps is not None:
+            r = self.row[item["sample_id"]]
+            P_hat = torch.as_tensor(self.maps["uv"][r], dtype=torch.float32)
+            root_hat = torch.tensor(float(self.maps["root_depth"][r]), dtype=torch.float32)
+            prob = torch.as_tensor(self.maps["contact_prob"][r], dtype=torch.float32)
+            region = self.mapper.map_to_mesh(prob[None].double())[0, :, 0] >= 0.5
+        else:
+            rng = np.random.default_rng([self.seed, self.epoch, int(index), 3])
+            jitter = torch.as_tensor(rng.normal(0.0, self.noise, size=(1, self.mapper.n_verts, 3)))
+            P_hat = P + self.mapper.mesh_to_map(jitter)[0].float()
+            root_hat, region = item["root_depth"], item["contact"]
+        S = (self.image_size, self.image_size)
+        with torch.no_grad():
+            v_hat = uvd_to_xyz(self.mapper.map_to_mesh(P_hat[None].double()), item["K"][None].double(), S,
+                               root_hat[None].double())[0]
+        wrist = self.regressor @ v_hat
+        pose = item["object_pose"].double()
+        pts = torch.as_tensor(_object_points(item["object_id"], self.n_points, None)) @ pose[:3, :3].T + pose[:3, 3]
+        return {"sample_id": item["sample_id"], "object_id": item["object_id"], "maps_in": torch.cat([P_hat, M]),
+                "P": P, "M": M, "verts": item["verts"], "joints": item["joints"], "K": item["K"],
+                "root_depth": item["root_depth"], "root_hat": root_hat,
+                "object_points": (pts - wrist).float(), "object_pose": item["object_pose"], "region": region,
+                "contact": item["contact"]}
+
+
+class VAETask:
+    """GraspVAE (``config.conditioned``) or Hand Only as a task of the shared loop.
+
+    Args: config: the network. weights: the loss weights. image_size: the crop side of the maps.
+    pene_region: "contact" (inside test only on the contact region) or "all". mapper: the UVMapper at R.
+    data: what the inputs are (maps file or noise), recorded so a resumed run must use the same.
+    """
+
+    def __init__(self, config: GraspVAEConfig, image_size: int, weights: VAEWeights = VAEWeights(),
+                 pene_region: str = "contact", hand_model: str = "openhand-right", mapper=None,
+                 preset: str = "", data: dict | None = None) -> None:
+        from graspeval.assets.hands import load_topology
+        from uvmodel.uv.mapper import UVMapper
+
+        if pene_region not in PENE_REGIONS:
+            raise ValueError(f"pene_region: expected one of {PENE_REGIONS}, got {pene_region!r}")
+        self.config, self.image_size, self.weights, self.pene_region = config, image_size, weights, pene_region
+        self.kind = "graspvae" if config.conditioned else "handonly"
+        self.hand_model, self.preset, self.data = hand_model, preset, dict(data or {})
+        self.mapper = mapper if mapper is not None else UVMapper(hand_model, config.uv_resolution)
+        self.topology = load_topology(hand_model)
+        self._sdfs: dict[str, object] = {}
+
+    def build_model(self) -> GraspVAE:
+        return GraspVAE(self.config)
+
+    def config_record(self) -> dict:
+        return {"net": asdict(self.config), "weights": asdict(self.weights), "image_size": self.image_size,
+                "pene_region": self.pene_region, "hand_model": self.hand_model, "preset": self.preset,
+                "data": self.data}
+
+    def sdf(self, object_id: str, dtype=torch.float32):
+        """The object's SDF grid as tensors (computed once, cached on disk by ``load_or_compute_sdf``)."""
+        if object_id not in self._sdfs:
+            from uvmodel.data.sdf import load_or_compute_sdf
+            from uvmodel.uv.dataset import library_mesh
+
+            v, f = library_mesh(None, object_id)
+            self._sdfs[object_id] = load_or_compute_sdf(np.asarray(v), np.asarray(f)).to_torch(torch.float64)
+        grid = self._sdfs[object_id]
+        return type(grid)(grid.volume.to(dtype), grid.lo.to(dtype), grid.hi.to(dtype))
+
+    def object_sdf_values(self, verts: torch.Tensor, object_pose: torch.Tensor, object_id: list[str]) -> torch.Tensor:
+        """(B, V) metres: each sample's object's signed distance at its hand vertices (camera frame in)."""
+        from uvmodel.data.sdf import sdf_lookup
+
+        local = (verts - object_pose[:, None, :3, 3]) @ object_pose[:, :3, :3]  # camera -> model frame
+        out = torch.empty(verts.shape[:2], dtype=verts.dtype, device=verts.device)
+        for oid in sorted(set(object_id)):
+            idx = [i for i, o in enumerate(object_id) if o == oid]
+            out[idx] = sdf_lookup(self.sdf(oid, verts.dtype), local[idx])
+        return out
+
+    def decode_verts(self, uv: torch.Tensor, K: torch.Tensor, root: torch.Tensor) -> torch.Tensor:
+        from uvmodel.uv.camera import uvd_to_xyz
+
+        return uvd_to_xyz(self.mapper.map_to_mesh(uv), K, (self.image_size, self.image_size), root)
+
+    def loss(self, model, batch: dict) -> tuple[torch.Tensor, dict[str, float]]:
+        w, M = self.weights, batch["M"]
+        self.mapper = self.mapper.to(batch["P"].device)
+        out = model(batch["maps_in"], batch["object_points"] if self.config.conditioned else None)
+        V_hat = self.decode_verts(out.uv, batch["K"], batch["root_depth"])
+        parts = {"uv": losses.uv_loss(out.uv, batch["P"], M), "grad": losses.gradient_loss(out.uv, batch["P"], M),
+                 "verts": losses.vertex_loss(V_hat, batch["verts"]), "kl": losses.kl_loss(out.mu, out.logvar)}
+        if self.config.conditioned:
+            values = self.object_sdf_values(V_hat, batch["object_pose"], list(batch["object_id"]))
+            parts["pene"] = losses.penetration_loss(values, batch["region"] if self.pene_region == "contact" else None)
+        total = sum(getattr(w, k) * v for k, v in parts.items())
+        return total, {k: float(v.detach()) for k, v in parts.items()}
+
+    def validate(self, model, dataset) -> dict[str, float]:
+        """MPJPE (absolute, root-relative), MPVPE in cm and the mean penetration (L_pene, all vertices, mm)
+        of the decoded means (z = mu) with the wrist depth P_hat is decoded with."""
+        from graspeval.metrics import mpjpe, mpvpe
+
+        device = next(model.parameters()).device
+        pv, gv, gj, pene = [], [], [], []
+        for batch in torch.utils.data.DataLoader(dataset, batch_size=16, shuffle=False):
+            b = {k: v.to(device) if isinstance(v, torch.Tensor) else v for k, v in batch.items()}
+            out = model(b["maps_in"], b["object_points"] if self.config.conditioned else None, sample=False)
+            V = self.decode_verts(out.uv, b["K"], b["root_hat"])
+            values = self.object_sdf_values(V, b["object_pose"], list(b["object_id"]))
+            pene.append(float(losses.penetration_loss(values)) * len(V))
+            pv.append(V.double().cpu().numpy())
+            gv.append(batch["verts"].double().numpy())
+            gj.append(batch["joints"].double().numpy())
+        pv, gv, gj = np.concatenate(pv), np.concatenate(gv), np.concatenate(gj)
+        pj = self.topology.joints_from_vertices(pv)
+        rr = 100 * float(mpjpe(pj, gj, "root").mean())
+        return {"mpjpe_cm": 100 * float(mpjpe(pj, gj, "none").mean()), "mpjpe_rr_cm": rr,
+                "mpvpe_cm": 100 * float(mpvpe(pv, gv, "none").mean()),
+                "pene_mm": 1000 * sum(pene) / len(pv), "score": rr}
