@@ -283,6 +283,39 @@ def train_handonly(
 
 
 @app.command()
+def refine(
+    vae: Path = typer.Option(..., "--vae", help="GraspVAE (Hand+Object) or Hand Only checkpoint."),
+    maps: Path = typer.Option(..., "--maps", help="RGB2UV's maps of --data (`uvmodel predict --save-maps`)."),
+    data: Path = typer.Option(..., "--data", help="Dataset folder the maps were predicted on."),
+    out: Path = typer.Option(..., "--out", help="Schema v1 file; refine.json and trajectories.csv go beside it."),
+    lr: float = typer.Option(1e-6, "--lr", help="Learning rate (the paper: 1e-6)."),
+    tol: float = typer.Option(1e-6, "--tol", help="A sample stops when its loss changes by less than this."),
+    max_steps: int = typer.Option(1000, "--max-steps", min=0, help="At most this many steps."),
+    w_kl: float = typer.Option(1.0, "--w-kl"), w_pene: float = typer.Option(1.0, "--w-pene"),
+    optimizer: str = typer.Option("adam", "--optimizer", help="adam or sgd."),
+    region: str = typer.Option("contact", "--region", help="contact or all: where the inside test runs."),
+    seed: int = typer.Option(0, "--seed"),
+    batch_size: int = typer.Option(32, "--batch-size", min=1), device: str = typer.Option("cpu", "--device"),
+) -> None:
+    """Refine hands in GraspVAE's latent space against the known object (Hand Only: decode without optimising)."""
+    from graspeval.io.schema import SchemaError
+    from uvmodel.infer.refine import RefineConfig, run_refine
+    from uvmodel.train.checkpoint import CheckpointError
+
+    if not (data / "index.json").is_file():
+        _fail(f"--data: {str(data)!r} is not a dataset folder (no index.json)")
+    if not maps.is_file():
+        _fail(f"--maps: {str(maps)!r} is not a file (`uvmodel predict --save-maps` writes one)")
+    try:
+        config = RefineConfig(lr=lr, tol=tol, max_steps=max_steps, w_kl=w_kl, w_pene=w_pene, optimizer=optimizer,
+                              region=region, seed=seed)
+        path = run_refine(vae, maps, data, out, config, batch_size, device, _err)
+    except (CheckpointError, SchemaError, ValueError) as exc:
+        _fail(str(exc))
+    _err.print(f"wrote {path}, {path.parent / 'refine.json'}, {path.parent / 'trajectories.csv'}", highlight=False)
+
+
+@app.command()
 def predict(
     checkpoint: Path = typer.Option(..., "--checkpoint", help="RGB2UV checkpoint (best.pt, last.pt or assets/models/rgb2uv_cpu.pt)."),
     data: Path = typer.Option(..., "--data", help="Dataset folder (e.g. assets/demo)."),

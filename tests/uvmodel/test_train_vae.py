@@ -88,3 +88,64 @@ def test_cli_mistakes_exit_2(tmp_path):
                           str(tmp_path / "x.npz"), "--out", str(tmp_path / "r"), "--preset", "tiny"],
                          capture_output=True, text=True, env=env, cwd=REPO)
     assert res.returncode == 2 and "not a `uvmodel predict --save-maps` file" in res.stderr
+
+
+def test_refine_lowers_penetration_and_hand_only_decodes_without_steps(tmp_path):
+    """`refine_batch` on tiny models: with a large learning rate L_pene + L_KL falls along the trajectory; a
+    stopped sample keeps its latent; Hand Only takes no step; the CLI writes the file and its records."""
+    import json
+
+    from uvmodel.infer.refine import RefineConfig, load_vae, refine_batch
+    from uvmodel.train.commands import vae_datasets
+    from uvmodel.train.presets import vae_preset
+
+    for kind in ("graspvae", "handonly"):
+        run_train_vae(kind, DEMO, None, None, None, tmp_path / kind, "tiny", **quiet)
+    model, task, _ = load_vae(tmp_path / "graspvae" / "best.pt")
+    p = vae_preset("tiny", True)
+    ds, _ = vae_datasets(p, DEMO, None, None, None, 0.05, 0, task.mapper)
+    batch = torch.utils.data.default_collate([ds[i] for i in range(6)])
+    ids = list(batch["sample_id"])
+    res = refine_batch(model, task, batch, RefineConfig(lr=0.05, max_steps=15, tol=0.0, region="all"), ids)
+    first = {r[0]: r[2] for r in res.trajectory if r[1] == 0}
+    last = {r[0]: r[2] for r in res.trajectory if r[1] == 15}
+    assert sum(last.values()) < sum(first.values())  # the objective goes down
+    assert res.verts.shape == (6, 1646, 3) and (res.steps == 15).all()
+    still = refine_batch(model, task, batch, RefineConfig(lr=0.05, max_steps=15, tol=1e9, region="all"), ids)
+    assert (still.steps == 1).all()  # one step measures the change, then every sample stops
+    zero = refine_batch(model, task, batch, RefineConfig(max_steps=0), ids)
+    assert (zero.steps == 0).all() and not np.allclose(still.verts, zero.verts)  # z_0 = mu, decoded as is
+    with torch.no_grad():
+        mean_mesh = task.decode_verts(model(batch["maps_in"], batch["object_points"], sample=False).uv,
+                                      batch["K"], batch["root_hat"])
+    assert np.allclose(zero.verts, mean_mesh.double().numpy(), atol=1e-6)
+    ho, ho_task, _ = load_vae(tmp_path / "handonly" / "best.pt")
+    res = refine_batch(ho, ho_task, batch, RefineConfig(lr=0.05, max_steps=15), ids)
+    assert (res.steps == 0).all() and res.trajectory == []
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    maps = tmp_path / "maps.npz"
+    from uvmodel.infer.predict import load_rgb2uv, predict_dataset, write_prediction
+    from uvmodel.nets.rgb2uv import RGB2UV
+    from uvmodel.train.checkpoint import save_checkpoint
+    from uvmodel.train.presets import rgb2uv_preset
+    from uvmodel.uv import DataConfig, HandObjectDataset, SynthReader
+
+    net = rgb2uv_preset("tiny").net
+    save_checkpoint(tmp_path / "r.pt", kind="rgb2uv", config={"task": {"net": asdict(net)}},
+                    model=RGB2UV(net).state_dict())
+    rgb, _ = load_rgb2uv(tmp_path / "r.pt")
+    hds = HandObjectDataset(SynthReader(DEMO), DataConfig(image_size=64, uv_resolution=16, texture_target=False))
+    write_prediction(tmp_path / "p.npz", *predict_dataset(rgb, hds, "object", indices=range(4)), "openhand-right", {},
+                     maps=maps)
+    out = tmp_path / "ref" / "refined.npz"
+    cmd = [sys.executable, "-m", "uvmodel", "refine", "--vae", str(tmp_path / "graspvae" / "best.pt"), "--maps",
+           str(maps), "--data", str(DEMO), "--out", str(out), "--lr", "0.01", "--max-steps", "3", "--region", "all"]
+    res = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=REPO)
+    assert res.returncode == 0, res.stderr[-2000:]
+    record = json.loads((out.parent / "refine.json").read_text())
+    assert record["settings"]["lr"] == 0.01 and record["n_samples"] == 4 and record["kind"] == "graspvae"
+    rows = (out.parent / "trajectories.csv").read_text().splitlines()
+    assert rows[0] == "sample_id,step,total,kl,pene_m,deepest_m" and len(rows) == 1 + 4 * 4
+    from graspeval.io.schema import read_hand_set
+
+    assert len(read_hand_set(out).sample_id) == 4

@@ -1,0 +1,185 @@
+"""`uvmodel refine`: latent grasp optimisation z* = argmin L_KL + L_pene from z_0 = En(P_hat, O), mesh from De(z* (+) O)."""
+
+from __future__ import annotations
+
+import csv
+import json
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+__all__ = ["OPTIMIZERS", "RefineConfig", "RefineResult", "load_vae", "refine_batch", "run_refine"]
+
+OPTIMIZERS = ("adam", "sgd")
+
+
+@dataclass(frozen=True)
+class RefineConfig:
+    """Options of the latent optimisation; defaults are the paper's (Adam, lr 1e-6, stop when the loss changes
+    by less than 1e-6), with ``max_steps`` so a run always ends.
+
+    lr: learning rate. tol: a sample stops when its loss changes by less than this between two steps.
+    max_steps: at most this many steps. w_kl, w_pene: weights of L_KL and L_pene (metres).
+    optimizer: "adam" or "sgd". region: "contact" (inside test on the predicted contact region) or "all".
+    seed: the generator of anything random (nothing is, with these optimisers; kept for the record).
+    """
+
+    lr: float = 1e-6
+    tol: float = 1e-6
+    max_steps: int = 1000
+    w_kl: float = 1.0
+    w_pene: float = 1.0
+    optimizer: str = "adam"
+    region: str = "contact"
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.optimizer not in OPTIMIZERS:
+            raise ValueError(f"optimizer: expected one of {OPTIMIZERS}, got {self.optimizer!r}")
+        if self.region not in ("contact", "all"):
+            raise ValueError(f"region: expected 'contact' or 'all', got {self.region!r}")
+        if not self.lr > 0 or self.max_steps < 0 or self.tol < 0:
+            raise ValueError(f"lr > 0, max_steps >= 0, tol >= 0 expected, got {self.lr}, {self.max_steps}, {self.tol}")
+
+
+@dataclass
+class RefineResult:
+    """verts (B, V, 3) metres; steps (B,) steps each sample ran; trajectory: rows (sample, step, total, kl,
+    pene_m, deepest_m)."""
+
+    verts: np.ndarray
+    steps: np.ndarray
+    trajectory: list[tuple]
+
+
+def load_vae(path, device: str = "cpu"):
+    """(model in eval mode, task, checkpoint) of a GraspVAE or Hand Only checkpoint (weights only)."""
+    from uvmodel.nets.graspvae import GraspVAE, GraspVAEConfig
+    from uvmodel.train.checkpoint import CheckpointError, load_checkpoint
+    from uvmodel.train.graspvae_task import VAETask
+
+    ckpt = load_checkpoint(path)
+    if ckpt.get("kind") not in ("graspvae", "handonly"):
+        raise CheckpointError(f"{path}: expected a graspvae or handonly checkpoint, got {ckpt.get('kind')!r}")
+    try:
+        rec = ckpt["config"]["task"]
+        net = dict(rec["net"])
+        net["decoder_channels"] = tuple(net["decoder_channels"])
+        cfg = GraspVAEConfig(**net)
+        model = GraspVAE(cfg)
+        model.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in ckpt["model"].items()})
+    except (KeyError, TypeError, ValueError, RuntimeError) as exc:
+        raise CheckpointError(f"{path}: not a usable VAE checkpoint ({str(exc).splitlines()[0]})") from None
+    task = VAETask(cfg, int(rec["image_size"]), hand_model=rec.get("hand_model", "openhand-right"))
+    return model.to(device).eval(), task, ckpt
+
+
+def refine_batch(model, task, batch: dict, config: RefineConfig, sample_ids: list[str]) -> RefineResult:
+    """Optimise the latents of one batch; each sample stops on its own (its loss change < tol).
+
+    Hand Only (an unconditioned model) decodes z_0 = mu without optimising: the paper's Hand Only row.
+    """
+    device = batch["maps_in"].device
+    with torch.no_grad():  # only z is optimised: the condition and the encoder are fixed
+        cond = model.condition(batch["object_points"]) if model.config.conditioned else None
+        mu, _ = model.encode(batch["maps_in"], cond)
+    B = mu.shape[0]
+    region = batch["region"] if config.region == "contact" else None
+
+    def losses_of(z):
+        V = task.decode_verts(model.decode(z, cond), batch["K"], batch["root_hat"])
+        values = task.object_sdf_values(V, batch["object_pose"], list(batch["object_id"]))
+        kl = 0.5 * z.pow(2).sum(dim=1)  # KL of a point latent against N(0, I), per sample (variance term fixed)
+        depth = (-values).clamp(min=0.0)
+        inside = values < 0 if region is None else (values < 0) & region
+        w = inside.to(depth.dtype)
+        pene = (depth * w).sum(dim=1) / w.sum(dim=1).clamp(min=1.0)
+        return V, kl, pene, (depth * w).amax(dim=1)
+
+    z = mu.clone().requires_grad_(cond is not None)
+    active = torch.ones(B, dtype=torch.bool, device=device)
+    steps = torch.zeros(B, dtype=torch.long, device=device)
+    trajectory: list[tuple] = []
+    if cond is None or config.max_steps == 0:
+        with torch.no_grad():
+            V = losses_of(z)[0]
+        return RefineResult(V.double().cpu().numpy(), steps.cpu().numpy(), trajectory)
+    opt = (torch.optim.Adam([z], lr=config.lr) if config.optimizer == "adam" else torch.optim.SGD([z], lr=config.lr))
+    previous = None
+    for step in range(config.max_steps + 1):
+        V, kl, pene, deepest = losses_of(z)
+        total = config.w_kl * kl + config.w_pene * pene
+        for b in range(B):
+            trajectory.append((sample_ids[b], step, float(total[b]), float(kl[b]), float(pene[b]), float(deepest[b])))
+        if previous is not None:
+            active &= (previous - total.detach()).abs() >= config.tol
+        if step == config.max_steps or not bool(active.any()):
+            break
+        previous = total.detach()
+        opt.zero_grad(set_to_none=True)
+        (total * active).sum().backward()  # a stopped sample gets no gradient: its z stays
+        frozen = z.detach().clone()
+        opt.step()
+        with torch.no_grad():
+            z[~active] = frozen[~active]  # Adam's momentum would move it otherwise
+        steps += active.long()
+    with torch.no_grad():
+        V = losses_of(z.detach())[0]
+    return RefineResult(V.double().cpu().numpy(), steps.cpu().numpy(), trajectory)
+
+
+def run_refine(vae: Path, maps: Path, data: Path, out: Path, config: RefineConfig, batch_size: int = 32,
+               device: str = "cpu", console=None) -> Path:
+    """Body of `uvmodel refine`: schema v1 file + refine.json + trajectories.csv beside it."""
+    from rich.progress import Progress
+
+    from graspeval.io.hashing import sha256_file
+    from graspeval.io.schema import write_hand_set
+    from uvmodel.train.commands import _load_maps
+    from uvmodel.train.graspvae_task import VAEDataset
+    from uvmodel.uv import SynthReader
+
+    torch.manual_seed(config.seed)
+    model, task, ckpt = load_vae(vae, device)
+    reader = SynthReader(data)
+    dataset = VAEDataset(reader, task.mapper, task.image_size, maps=_load_maps(maps),
+                         n_points=model.config.object_points)
+    loader = torch.utils.data.DataLoader(dataset, batch_size=batch_size, shuffle=False)
+    ids, objects, poses, verts, contact, steps, rows = [], [], [], [], [], [], []
+    t0 = time.perf_counter()
+    with Progress(console=console, transient=True) as bar:
+        job = bar.add_task("refine", total=len(dataset))
+        for batch in loader:
+            b = {k: v.to(device) if isinstance(v, torch.Tensor) else v for k, v in batch.items()}
+            result = refine_batch(model, task, b, config, list(batch["sample_id"]))
+            ids += list(batch["sample_id"])
+            objects += list(batch["object_id"])
+            poses.append(batch["object_pose"].numpy())
+            verts.append(result.verts)
+            contact.append(batch["region"].numpy())
+            steps.append(result.steps)
+            rows += result.trajectory
+            bar.update(job, advance=len(batch["sample_id"]))
+    verts_np = np.concatenate(verts).astype(np.float32)
+    joints = task.topology.joints_from_vertices(verts_np).astype(np.float32)
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    write_hand_set(out, sample_id=ids, hand_verts=verts_np, hand_model=reader.hand_model, object_id=objects,
+                   object_pose=np.concatenate(poses).astype(np.float32), hand_joints=joints,
+                   contact=np.concatenate(contact).astype(bool))
+    steps_np = np.concatenate(steps)
+    record = {"vae": str(vae), "vae_sha256": sha256_file(vae), "kind": ckpt["kind"], "maps": str(maps),
+              "maps_sha256": sha256_file(maps), "data": str(data), "settings": asdict(config),
+              "n_samples": len(ids), "seconds": round(time.perf_counter() - t0, 2),
+              "steps_mean": float(steps_np.mean()), "steps_max": int(steps_np.max()),
+              "optimised": bool(model.config.conditioned)}
+    (out.parent / "refine.json").write_text(json.dumps(record, indent=1, sort_keys=True) + "\n")
+    with (out.parent / "trajectories.csv").open("w", newline="") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(["sample_id", "step", "total", "kl", "pene_m", "deepest_m"])
+        writer.writerows(rows)
+    return out
+
