@@ -112,8 +112,8 @@ def refine_batch(model, task, batch: dict, config: RefineConfig, sample_ids: lis
     for step in range(config.max_steps + 1):
         V, kl, pene, deepest = losses_of(z)
         total = config.w_kl * kl + config.w_pene * pene
-        for b in range(B):
-            trajectory.append((sample_ids[b], step, float(total[b]), float(kl[b]), float(pene[b]), float(deepest[b])))
+        rows = torch.stack([total, kl, pene, deepest], dim=1).detach().cpu().tolist()
+        trajectory += [(sample_ids[b], step, *rows[b]) for b in range(B)]
         if previous is not None:
             active &= (previous - total.detach()).abs() >= config.tol
         if step == config.max_steps or not bool(active.any()):
