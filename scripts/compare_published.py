@@ -10,8 +10,8 @@ CPF ``hocontact.utils.collisionutils.penetration_loss_hand_in_obj`` (square root
 is independent of the others). Environment shims only: ``joblib`` and ``liegroups`` stand-ins (not
 used by the functions called) and ``np.bool`` for numpy 2.
 
-    .venv/bin/python scripts/compare_published.py --grasptta /work/ref/GraspTTA --cpf /work/ref/CPF \
-        --pred assets/demo/pred_medium.npz --out /tmp/published.json [--cpf-solid] [--markdown table.md]
+    .venv/bin/python scripts/compare_published.py --grasptta GRASPTTA_DIR --cpf CPF_DIR \
+        --pred assets/demo/pred_medium.npz --out published.json [--cpf-solid] [--markdown table.md]
 """
 
 from __future__ import annotations

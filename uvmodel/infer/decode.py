@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import torch
 
 from uvmodel.checks import check_shape
@@ -28,11 +30,13 @@ def object_hint(object_centre: torch.Tensor, K: torch.Tensor, image_size: int) -
     return torch.cat([uv, object_centre[:, 2:]], dim=1)
 
 
+@dataclass
 class DecodedHand:
     """verts: (B, V, 3) metres, crop camera; contact: (B, V) bool; root_depth: (B,) metres, the depth used."""
 
-    def __init__(self, verts: torch.Tensor, contact: torch.Tensor, root_depth: torch.Tensor) -> None:
-        self.verts, self.contact, self.root_depth = verts, contact, root_depth
+    verts: torch.Tensor
+    contact: torch.Tensor
+    root_depth: torch.Tensor
 
 
 def decode_hand(mapper, uv: torch.Tensor, contact_logits: torch.Tensor, root_offset: torch.Tensor,

@@ -12,7 +12,8 @@ import torch
 
 from uvmodel.infer.decode import decode_hand, object_hint
 
-__all__ = ["Prediction", "load_rgb2uv", "predict_dataset", "predict_images"]
+__all__ = ["Prediction", "decode_batch", "load_rgb2uv", "predict_dataset", "predict_images", "run_predict",
+           "write_prediction"]
 
 
 @dataclass
@@ -39,21 +40,16 @@ def load_rgb2uv(path: str | Path, device: str = "cpu"):
     """(model in eval mode, its checkpoint dict) from an RGB2UV checkpoint (weights only; float16 weights
     are read back as float32)."""
     from uvmodel.nets.rgb2uv import RGB2UV, RGB2UVConfig
-    from uvmodel.train.checkpoint import CheckpointError, load_checkpoint
+    from uvmodel.train.checkpoint import load_checkpoint, model_from_checkpoint
 
     ckpt = load_checkpoint(path, "rgb2uv")
-    try:
-        net = dict(ckpt["config"]["task"]["net"])
-        net["decoder_channels"] = tuple(net["decoder_channels"])
-        model = RGB2UV(RGB2UVConfig(**net))
-        state = {k: v.float() if v.is_floating_point() else v for k, v in ckpt["model"].items()}
-        model.load_state_dict(state)
-    except (KeyError, TypeError, ValueError, RuntimeError) as exc:
-        raise CheckpointError(f"{path}: not a usable RGB2UV checkpoint ({str(exc).splitlines()[0]})") from None
+    model = model_from_checkpoint(ckpt, path, RGB2UVConfig, RGB2UV, "RGB2UV")
     return model.to(device).eval(), ckpt
 
 
-def _decode_batch(model, mapper, topology, image, K, centre, root: str, gt_root) -> dict[str, np.ndarray]:
+def decode_batch(model, mapper, topology, image, K, centre, root: str, gt_root) -> dict[str, np.ndarray]:
+    """RGB2UV on one batch of crops, decoded: numpy verts (B, V, 3) and joints (B, 21, 3) float64 metres, contact
+    (B, V) bool, root_depth (B,), uv, contact_prob, texture maps and K_crop (see ``Prediction``)."""
     S = model.config.image_size
     out = model(image, object_hint(centre, K, S))
     hand = decode_hand(mapper, out.uv, out.contact_logits, out.root_offset, K, S, root, centre, gt_root)
@@ -91,7 +87,7 @@ def predict_dataset(model, dataset, root: str, batch_size: int = 16, progress=No
     loader = torch.utils.data.DataLoader(subset, batch_size=batch_size, shuffle=False)
     ids, objects, poses, parts = [], [], [], []
     for batch in loader:
-        parts.append(_decode_batch(model, mapper, topology, batch["image"].to(device), batch["K"].to(device),
+        parts.append(decode_batch(model, mapper, topology, batch["image"].to(device), batch["K"].to(device),
                                    batch["object_centre"].to(device), root, batch["root_depth"].to(device)))
         ids += list(batch["sample_id"])
         objects += list(batch["object_id"])
@@ -150,7 +146,7 @@ def predict_images(model, images, K, object_id: list[str], object_pose, hand_box
     device = next(model.parameters()).device
     mapper = UVMapper(hand_model, model.config.uv_resolution).to(device)
     gt = None if root_depth is None else torch.as_tensor(np.asarray(root_depth), dtype=torch.float32, device=device)
-    part = _decode_batch(model, mapper, load_topology(hand_model), torch.stack(crops).to(device),
+    part = decode_batch(model, mapper, load_topology(hand_model), torch.stack(crops).to(device),
                          torch.as_tensor(np.stack(Ks), dtype=torch.float32, device=device),
                          torch.as_tensor(np.stack(centres), dtype=torch.float32, device=device),
                          "object" if gt is None else "gt", gt)

@@ -58,21 +58,14 @@ class RefineResult:
 def load_vae(path, device: str = "cpu"):
     """(model in eval mode, task, checkpoint) of a GraspVAE or Hand Only checkpoint (weights only)."""
     from uvmodel.nets.graspvae import GraspVAE, GraspVAEConfig
-    from uvmodel.train.checkpoint import CheckpointError, load_checkpoint
+    from uvmodel.train.checkpoint import CheckpointError, load_checkpoint, model_from_checkpoint
     from uvmodel.train.graspvae_task import VAETask
 
     ckpt = load_checkpoint(path)
     if ckpt.get("kind") not in ("graspvae", "handonly"):
         raise CheckpointError(f"{path}: expected a graspvae or handonly checkpoint, got {ckpt.get('kind')!r}")
-    try:
-        rec = ckpt["config"]["task"]
-        net = dict(rec["net"])
-        net["decoder_channels"] = tuple(net["decoder_channels"])
-        cfg = GraspVAEConfig(**net)
-        model = GraspVAE(cfg)
-        model.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in ckpt["model"].items()})
-    except (KeyError, TypeError, ValueError, RuntimeError) as exc:
-        raise CheckpointError(f"{path}: not a usable VAE checkpoint ({str(exc).splitlines()[0]})") from None
+    model = model_from_checkpoint(ckpt, path, GraspVAEConfig, GraspVAE, "VAE")
+    rec, cfg = ckpt["config"]["task"], model.config
     task = VAETask(cfg, int(rec["image_size"]), hand_model=rec.get("hand_model", "openhand-right"))
     return model.to(device).eval(), task, ckpt
 
@@ -138,15 +131,15 @@ def run_refine(vae: Path, maps: Path, data: Path, out: Path, config: RefineConfi
 
     from graspeval.io.hashing import sha256_file
     from graspeval.io.schema import write_hand_set
-    from uvmodel.train.commands import _load_maps
+    from uvmodel.train.commands import load_maps
     from uvmodel.train.graspvae_task import VAEDataset
     from uvmodel.uv import SynthReader
 
     torch.manual_seed(config.seed)
     model, task, ckpt = load_vae(vae, device)
     reader = SynthReader(data)
-    dataset = VAEDataset(reader, task.mapper, task.image_size, maps=_load_maps(maps),
-                         n_points=model.config.object_points)
+    dataset = VAEDataset(reader, task.mapper, task.image_size, maps=load_maps(maps),
+                         n_points=model.config.object_points, with_contact=model.config.with_contact)
     loader = torch.utils.data.DataLoader(dataset, batch_size=batch_size, shuffle=False)
     ids, objects, poses, verts, contact, steps, rows = [], [], [], [], [], [], []
     t0 = time.perf_counter()

@@ -9,7 +9,8 @@ from pathlib import Path
 
 import torch
 
-__all__ = ["CHECKPOINT_FORMAT", "CheckpointError", "load_checkpoint", "load_weights_only", "save_checkpoint"]
+__all__ = ["CHECKPOINT_FORMAT", "CheckpointError", "load_checkpoint", "load_weights_only", "model_from_checkpoint",
+           "save_checkpoint"]
 
 CHECKPOINT_FORMAT = "uvgrasp-checkpoint-1"
 ERR_UNSAFE = ("{path}: refused: the file holds more than tensors and plain values (it would run code when "
@@ -81,3 +82,15 @@ def load_checkpoint(path: str | Path, kind: str | None = None) -> dict:
     except (KeyError, TypeError, json.JSONDecodeError):
         raise CheckpointError(ERR_NOT_CHECKPOINT.format(path=path, reason="config is not JSON")) from None
     return data
+
+
+def model_from_checkpoint(ckpt: dict, path, config_cls, model_cls, what: str):
+    """The network of a loaded checkpoint: ``config_cls(**ckpt["config"]["task"]["net"])`` (JSON lists back to
+    tuples), its weights loaded as float32 (float16 files included). Raises CheckpointError naming ``what``."""
+    try:
+        net = {k: tuple(v) if isinstance(v, list) else v for k, v in ckpt["config"]["task"]["net"].items()}
+        model = model_cls(config_cls(**net))
+        model.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in ckpt["model"].items()})
+    except (KeyError, TypeError, ValueError, RuntimeError) as exc:
+        raise CheckpointError(f"{path}: not a usable {what} checkpoint ({str(exc).splitlines()[0]})") from None
+    return model

@@ -7,7 +7,7 @@ import shlex
 import sys
 from pathlib import Path
 
-__all__ = ["run_train_rgb2uv", "run_train_vae", "rgb2uv_datasets", "vae_datasets"]
+__all__ = ["load_maps", "run_train_rgb2uv", "run_train_vae", "rgb2uv_datasets", "vae_datasets"]
 
 
 def rgb2uv_datasets(net, augment, data: Path, val: Path | None, seed: int, mapper):
@@ -33,23 +33,13 @@ def run_train_rgb2uv(data: Path, val: Path | None, out: Path, preset: str, *, ep
     """Train RGB2UV with a preset (``uvmodel.train.presets``) into ``out``; resumes from out/last.pt."""
     import torch
 
-    from uvmodel.nets.rgb2uv import load_backbone_weights
     from uvmodel.train.loop import train
     from uvmodel.train.presets import rgb2uv_preset
     from uvmodel.train.rgb2uv_task import RGB2UVTask
 
     p = rgb2uv_preset(preset, epochs=epochs, batch_size=batch_size, lr=lr, device=device, seed=seed,
                       workers=workers, root=root)
-    task = RGB2UVTask(p.net, p.weights, preset=p.name)
-    if backbone_weights is not None:
-        build = task.build_model
-
-        def build_with_weights():
-            model = build()
-            load_backbone_weights(model, backbone_weights)
-            return model
-
-        task.build_model = build_with_weights
+    task = RGB2UVTask(p.net, p.weights, preset=p.name, backbone_weights=backbone_weights)
     train_set, val_set = rgb2uv_datasets(p.net, p.augment, data, val, seed, task.mapper)
     if val is None:
         log("no --val: validating on the first 32 training samples (not a held-out score)")
@@ -66,7 +56,7 @@ def run_train_rgb2uv(data: Path, val: Path | None, out: Path, preset: str, *, ep
                  stop_after_steps=stop_after_steps)
 
 
-def _load_maps(path: Path | None) -> dict | None:
+def load_maps(path: Path | None) -> dict | None:
     """The arrays of a ``uvmodel predict --save-maps`` file (numpy, no pickles), or None."""
     import numpy as np
 
@@ -87,11 +77,12 @@ def vae_datasets(preset, data: Path, maps: Path | None, val: Path | None, val_ma
     from uvmodel.train.graspvae_task import VAEDataset
     from uvmodel.uv import SynthReader
 
-    kw = dict(image_size=preset.image_size, noise=noise, n_points=preset.net.object_points, seed=seed)
-    train_set = VAEDataset(SynthReader(data), mapper, maps=_load_maps(maps), **kw)
+    kw = dict(image_size=preset.image_size, noise=noise, n_points=preset.net.object_points, seed=seed,
+              with_contact=preset.net.with_contact)
+    train_set = VAEDataset(SynthReader(data), mapper, maps=load_maps(maps), **kw)
     if val is None:
         return train_set, torch.utils.data.Subset(train_set, list(range(min(32, len(train_set)))))
-    return train_set, VAEDataset(SynthReader(val), mapper, maps=_load_maps(val_maps), **kw)
+    return train_set, VAEDataset(SynthReader(val), mapper, maps=load_maps(val_maps), **kw)
 
 
 def run_train_vae(kind: str, data: Path, maps: Path | None, val: Path | None, val_maps: Path | None, out: Path,

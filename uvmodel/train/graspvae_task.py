@@ -48,14 +48,15 @@ class VAEDataset(torch.utils.data.Dataset):
     Input map P_hat: RGB2UV's own prediction (``maps``, from ``uvmodel predict --save-maps`` on the same
     folder; the paper's setting) or, without maps, the ground-truth map plus per-vertex Gaussian noise of
     ``noise`` (normalised units) drawn from (seed, epoch, index). Each item (R = the maps' resolution):
-    maps_in (4, R, R) P_hat and the atlas mask; P (3, R, R) and M (1, R, R) targets; verts (V, 3) metres;
+    maps_in (4, R, R) P_hat and the atlas mask (5 with ``with_contact``: then the contact mask too, RGB2UV's
+    predicted probability with maps, the true mask without); P (3, R, R) and M (1, R, R) targets; verts (V, 3) metres;
     K (3, 3); root_depth () true wrist depth, root_hat () the one P_hat is decoded with; object_points
     (N, 3) metres, the object's surface samples in the camera frame relative to P_hat's wrist;
     object_pose (4, 4); region (V,) bool, the contact region (predicted contact with maps, else the true).
     """
 
     def __init__(self, reader, mapper, image_size: int, maps: dict | None = None, noise: float = 0.02,
-                 n_points: int = 512, seed: int = 0) -> None:
+                 n_points: int = 512, seed: int = 0, with_contact: bool = False) -> None:
         from graspeval.assets.hands import load_topology
         from uvmodel.uv import DataConfig, HandObjectDataset
 
@@ -63,6 +64,7 @@ class VAEDataset(torch.utils.data.Dataset):
                                                          augment=None, texture_target=False, seed=seed),
                                       mapper=mapper)
         self.mapper, self.image_size, self.noise, self.n_points, self.seed = mapper, image_size, noise, n_points, seed
+        self.with_contact = with_contact
         self.regressor = torch.as_tensor(np.array(load_topology(reader.hand_model).J_regressor[_WRIST]))
         self.epoch = 0
         self.maps, self.row, self.indices = maps, None, list(range(len(self.base)))
@@ -95,11 +97,12 @@ class VAEDataset(torch.utils.data.Dataset):
             root_hat = torch.tensor(float(self.maps["root_depth"][r]), dtype=torch.float32)
             prob = torch.as_tensor(self.maps["contact_prob"][r], dtype=torch.float32)
             region = self.mapper.map_to_mesh(prob[None].double())[0, :, 0] >= 0.5
+            contact_map = prob
         else:
             rng = np.random.default_rng([self.seed, self.epoch, int(index), 3])
             jitter = torch.as_tensor(rng.normal(0.0, self.noise, size=(1, self.mapper.n_verts, 3)))
             P_hat = P + self.mapper.mesh_to_map(jitter)[0].float()
-            root_hat, region = item["root_depth"], item["contact"]
+            root_hat, region, contact_map = item["root_depth"], item["contact"], item["M_con"]
         S = (self.image_size, self.image_size)
         with torch.no_grad():
             v_hat = uvd_to_xyz(self.mapper.map_to_mesh(P_hat[None].double()), item["K"][None].double(), S,
@@ -107,7 +110,8 @@ class VAEDataset(torch.utils.data.Dataset):
         wrist = self.regressor @ v_hat
         pose = item["object_pose"].double()
         pts = torch.as_tensor(_object_points(item["object_id"], self.n_points, None)) @ pose[:3, :3].T + pose[:3, 3]
-        return {"sample_id": item["sample_id"], "object_id": item["object_id"], "maps_in": torch.cat([P_hat, M]),
+        maps_in = torch.cat([P_hat, M] + ([contact_map] if self.with_contact else []))
+        return {"sample_id": item["sample_id"], "object_id": item["object_id"], "maps_in": maps_in,
                 "P": P, "M": M, "verts": item["verts"], "joints": item["joints"], "K": item["K"],
                 "root_depth": item["root_depth"], "root_hat": root_hat,
                 "object_points": (pts - wrist).float(), "object_pose": item["object_pose"], "region": region,
@@ -135,7 +139,7 @@ class VAETask:
         self.hand_model, self.preset, self.data = hand_model, preset, dict(data or {})
         self.mapper = mapper if mapper is not None else UVMapper(hand_model, config.uv_resolution)
         self.topology = load_topology(hand_model)
-        self._sdfs: dict[str, object] = {}
+        self._sdfs: dict[tuple, object] = {}
 
     def build_model(self) -> GraspVAE:
         return GraspVAE(self.config)
@@ -146,15 +150,16 @@ class VAETask:
                 "data": self.data}
 
     def sdf(self, object_id: str, dtype=torch.float32):
-        """The object's SDF grid as tensors (computed once, cached on disk by ``load_or_compute_sdf``)."""
-        if object_id not in self._sdfs:
+        """The object's SDF grid as tensors of ``dtype`` (computed once, cached on disk by
+        ``load_or_compute_sdf``, and kept here per object and dtype)."""
+        key = (object_id, dtype)
+        if key not in self._sdfs:
             from uvmodel.data.sdf import load_or_compute_sdf
             from uvmodel.uv.dataset import library_mesh
 
             v, f = library_mesh(None, object_id)
-            self._sdfs[object_id] = load_or_compute_sdf(np.asarray(v), np.asarray(f)).to_torch(torch.float64)
-        grid = self._sdfs[object_id]
-        return type(grid)(grid.volume.to(dtype), grid.lo.to(dtype), grid.hi.to(dtype))
+            self._sdfs[key] = load_or_compute_sdf(np.asarray(v), np.asarray(f)).to_torch(dtype)
+        return self._sdfs[key]
 
     def object_sdf_values(self, verts: torch.Tensor, object_pose: torch.Tensor, object_id: list[str]) -> torch.Tensor:
         """(B, V) metres: each sample's object's signed distance at its hand vertices (camera frame in)."""

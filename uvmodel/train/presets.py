@@ -3,11 +3,15 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
 
 from uvmodel.nets.rgb2uv import RGB2UVConfig
 from uvmodel.train.loop import TrainConfig
 from uvmodel.train.rgb2uv_task import LossWeights
 from uvmodel.uv.augment import AugmentConfig
+
+if TYPE_CHECKING:
+    from uvmodel.nets.graspvae import GraspVAEConfig
 
 __all__ = ["PRESET_NAMES", "Preset", "VAEPreset", "rgb2uv_preset", "vae_preset"]
 

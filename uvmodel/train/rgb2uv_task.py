@@ -30,21 +30,28 @@ class LossWeights:
 
 class RGB2UVTask:
     """Args: net: the network's options. weights: the loss weights. hand_model: topology of the data;
-    mapper: its UVMapper at R (None builds it); preset: the preset's name (recorded)."""
+    mapper: its UVMapper at R (None builds it); preset: the preset's name (recorded);
+    backbone_weights: a torchvision ResNet state dict file the encoder starts from (None: random)."""
 
     kind = "rgb2uv"
 
     def __init__(self, net: RGB2UVConfig, weights: LossWeights = LossWeights(), hand_model: str = "openhand-right",
-                 mapper=None, preset: str = "") -> None:
+                 mapper=None, preset: str = "", backbone_weights=None) -> None:
         from graspeval.assets.hands import load_topology
         from uvmodel.uv.mapper import UVMapper
 
         self.net, self.weights, self.hand_model, self.preset = net, weights, hand_model, preset
+        self.backbone_weights = backbone_weights
         self.mapper = mapper if mapper is not None else UVMapper(hand_model, net.uv_resolution)
         self.topology = load_topology(hand_model)
 
     def build_model(self) -> RGB2UV:
-        return RGB2UV(self.net)
+        from uvmodel.nets.rgb2uv import load_backbone_weights
+
+        model = RGB2UV(self.net)
+        if self.backbone_weights is not None:
+            load_backbone_weights(model, self.backbone_weights)
+        return model
 
     def config_record(self) -> dict:
         return {"net": asdict(self.net), "weights": asdict(self.weights), "hand_model": self.hand_model,
@@ -81,22 +88,22 @@ def validate_rgb2uv(model, dataset, mapper, topology, image_size: int, root: str
     mode, with graspeval's metric functions; ``score`` is the root-relative MPJPE in cm."""
     from graspeval.metrics import contact_iou, mpjpe, mpvpe
 
+    from uvmodel.infer.predict import decode_batch
+
     device = next(model.parameters()).device
     mapper = mapper.to(device)
     loader = torch.utils.data.DataLoader(dataset, batch_size=batch_size, shuffle=False)
-    pred_v, gt_v, gt_j, pred_c, gt_c = [], [], [], [], []
+    pred_v, pred_j, pred_c, gt_v, gt_j, gt_c = [], [], [], [], [], []
     for batch in loader:
-        image, K, centre = batch["image"].to(device), batch["K"].to(device), batch["object_centre"].to(device)
-        out = model(image, object_hint(centre, K, image_size))
-        hand = decode_hand(mapper, out.uv, out.contact_logits, out.root_offset, K, image_size, root, centre,
-                           batch["root_depth"].to(device))
-        pred_v.append(hand.verts.double().cpu().numpy())
-        pred_c.append(hand.contact.cpu().numpy())
+        out = decode_batch(model, mapper, topology, batch["image"].to(device), batch["K"].to(device),
+                           batch["object_centre"].to(device), root, batch["root_depth"].to(device))
+        pred_v.append(out["verts"])
+        pred_j.append(out["joints"])
+        pred_c.append(out["contact"])
         gt_v.append(batch["verts"].double().numpy())
         gt_j.append(batch["joints"].double().numpy())
         gt_c.append(batch["contact"].numpy())
-    pv, gv, gj = np.concatenate(pred_v), np.concatenate(gt_v), np.concatenate(gt_j)
-    pj = topology.joints_from_vertices(pv)
+    pv, pj, gv, gj = (np.concatenate(x) for x in (pred_v, pred_j, gt_v, gt_j))
     rr = 100 * float(mpjpe(pj, gj, "root").mean())
     return {"mpjpe_cm": 100 * float(mpjpe(pj, gj, "none").mean()), "mpjpe_rr_cm": rr,
             "mpvpe_cm": 100 * float(mpvpe(pv, gv, "none").mean()),

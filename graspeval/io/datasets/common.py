@@ -21,6 +21,7 @@ __all__ = [
     "load_json",
     "opengl_to_opencv_points",
     "opengl_to_opencv_pose",
+    "read_xyz_verts_submission",
     "rodrigues",
 ]
 
@@ -128,3 +129,16 @@ def opengl_to_opencv_pose(rotmat: np.ndarray, transl: np.ndarray) -> np.ndarray:
     pose[:3, :3] = OPENGL_TO_OPENCV @ rotmat
     pose[:3, 3] = OPENGL_TO_OPENCV @ np.asarray(transl, dtype=np.float64).reshape(3)
     return pose
+
+
+def read_xyz_verts_submission(path: str | Path, what: str) -> tuple[np.ndarray, np.ndarray]:
+    """The ``[xyz_list, verts_list]`` of a leaderboard pred.json (FreiHAND's and HO3D's layout), as stored.
+
+    Returns joints (N, 21, 3) and verts (N, V, 3) float64, in the file's frame and joint order.
+    """
+    path = Path(path)
+    doc = load_json(path, f"{what} submission")
+    if not isinstance(doc, list) or len(doc) != 2 or len(doc[0]) != len(doc[1]):
+        raise DatasetError(f"{path}: expected [xyz_list, verts_list] of equal lengths ({what} pred.json)")
+    n = len(doc[0])
+    return as_array(doc[0], (n, 21, 3), f"{path}: xyz_list"), as_array(doc[1], (n, None, 3), f"{path}: verts_list")

@@ -16,7 +16,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from graspeval.io.datasets.common import DatasetError, DatasetSplit, as_array, load_json
+from graspeval.io.datasets.common import DatasetError, DatasetSplit, as_array, load_json, read_xyz_verts_submission
 
 __all__ = [
     "FREIHAND_SPLITS",
@@ -83,13 +83,7 @@ def read_freihand_submission(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     Returns:
         joints (N, 21, 3) and verts (N, V, 3) float64, metres, in the split's order.
     """
-    path = Path(path)
-    doc = load_json(path, "FreiHAND submission")
-    if not isinstance(doc, list) or len(doc) != 2 or len(doc[0]) != len(doc[1]):
-        raise DatasetError(f"{path}: expected [xyz_list, verts_list] of equal lengths (FreiHAND pred.json)")
-    n = len(doc[0])
-    joints = as_array(doc[0], (n, 21, 3), f"{path}: xyz_list")
-    verts = as_array(doc[1], (n, None, 3), f"{path}: verts_list")
+    joints, verts = read_xyz_verts_submission(path, "FreiHAND")
     return joints, verts
 
 

@@ -26,9 +26,9 @@ from graspeval.io.datasets.common import (
     DatasetError,
     DatasetSplit,
     as_array,
-    load_json,
     opengl_to_opencv_points,
     opengl_to_opencv_pose,
+    read_xyz_verts_submission,
     rodrigues,
 )
 
@@ -168,13 +168,7 @@ def read_ho3d_submission(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     Returns:
         joints (N, 21, 3) FreiHAND order and verts (N, V, 3), float64, metres, OpenCV frame.
     """
-    path = Path(path)
-    doc = load_json(path, "HO3D submission")
-    if not isinstance(doc, list) or len(doc) != 2 or len(doc[0]) != len(doc[1]):
-        raise DatasetError(f"{path}: expected [xyz_list, verts_list] of equal lengths (HO3D pred.json)")
-    n = len(doc[0])
-    joints = as_array(doc[0], (n, 21, 3), f"{path}: xyz_list")
-    verts = as_array(doc[1], (n, None, 3), f"{path}: verts_list")
+    joints, verts = read_xyz_verts_submission(path, "HO3D")
     return opengl_to_opencv_points(joints)[:, HO3D_TO_FREIHAND], opengl_to_opencv_points(verts)
 
 
