@@ -193,6 +193,12 @@ def train_rgb2uv(
     backbone_weights: Optional[Path] = typer.Option(None, "--backbone-weights",
                                                     help="A torchvision ResNet state dict to start the encoder from."),
     resume: bool = typer.Option(True, "--resume/--no-resume", help="Continue from OUT/last.pt when it exists."),
+    init: Optional[Path] = typer.Option(None, "--init", help="Start from this RGB2UV checkpoint's weights "
+                                        "(fine-tuning; a fresh optimiser and schedule)."),
+    contact_loss: Optional[str] = typer.Option(None, "--contact-loss",
+                                               help="l1 (the paper's) or bce (weighted; the cpu preset's)."),
+    contact_pos_weight: Optional[float] = typer.Option(None, "--contact-pos-weight",
+                                                       help="bce: weight of the contact texels."),
 ) -> None:
     """Train RGB2UV (U-Net: UV coordinate map, contact mask, texture) on synthetic data."""
     from uvmodel.train.checkpoint import CheckpointError
@@ -203,12 +209,15 @@ def train_rgb2uv(
             _fail(f"{name}: {str(folder)!r} is not a dataset folder (no index.json)")
     if backbone_weights is not None and not backbone_weights.is_file():
         _fail(f"--backbone-weights: {str(backbone_weights)!r} is not a file")
+    if init is not None and not init.is_file():
+        _fail(f"--init: {str(init)!r} is not a file")
     if not resume and (out / "last.pt").exists():
         _fail(f"--out: {str(out)!r} already holds a run (last.pt); use another folder or --resume")
     try:
         summary = run_train_rgb2uv(data, val, out, preset, epochs=epochs, batch_size=batch_size, lr=lr, device=device,
                                    seed=seed, workers=workers, root=root, backbone_weights=backbone_weights,
-                                   log=lambda m: _err.print(m, highlight=False))
+                                   log=lambda m: _err.print(m, highlight=False), init=init,
+                                   contact_loss=contact_loss, contact_pos_weight=contact_pos_weight)
     except (CheckpointError, ValueError) as exc:
         _fail(str(exc))
     _err.print(f"trained {summary.epochs_run} epochs ({summary.steps_run} steps, {summary.seconds:.0f} s); "

@@ -40,6 +40,27 @@ def test_contact_loss_is_l1_of_the_sigmoid():
     assert losses.contact_loss(logits, target, M).item() == pytest.approx((0.5 + 0 + 0 + 0.5) / 4, abs=1e-12)
 
 
+def test_contact_bce_weights_the_contact_texels_and_ignores_texels_off_the_atlas():
+    import math
+
+    logits = torch.tensor([[[[0.0, 0.0], [0.0, 5.0]]]], dtype=torch.float64)
+    target = torch.tensor([[[[1.0, 0.0], [0.0, 1.0]]]], dtype=torch.float64)
+    M = torch.tensor([[[[1.0, 1.0], [1.0, 0.0]]]], dtype=torch.float64)  # the last texel is off the atlas
+    # texels: contact at p = 0.5 (weight 4), no contact at p = 0.5, no contact at p = 0.5; mean over M's 3 texels
+    expected = (4 * math.log(2) + math.log(2) + math.log(2)) / 3
+    assert losses.contact_bce_loss(logits, target, M, pos_weight=4.0).item() == pytest.approx(expected, abs=1e-12)
+    assert losses.contact_bce_loss(logits, target, M, pos_weight=1.0).item() == pytest.approx(math.log(2), abs=1e-12)
+    # unlike the L1, predicting "no contact" everywhere costs more than the truth when contact is rare
+    rare = torch.zeros(1, 1, 16, 16, dtype=torch.float64)
+    rare[..., 3, 3] = 1.0
+    full = torch.ones_like(rare)
+    none = torch.full_like(rare, -8.0)
+    truth = torch.where(rare > 0, 8.0, -8.0)
+    assert losses.contact_bce_loss(none, rare, full, 10.0) > losses.contact_bce_loss(truth, rare, full, 10.0)
+    with pytest.raises(ValueError, match="pos_weight"):
+        losses.contact_bce_loss(logits, target, M, pos_weight=0.0)
+
+
 def test_vertex_and_root_losses_in_metres():
     V = torch.rand(2, 10, 3, dtype=torch.float64)
     assert losses.vertex_loss(V, V).item() == 0.0

@@ -83,6 +83,27 @@ def test_resuming_with_other_options_is_refused(tmp_path):
         train(task2, train2, val2, p2.train, tmp_path / "run", progress=False, log=lambda m: None)
 
 
+def test_init_starts_from_a_checkpoints_weights_and_the_contact_form_is_recorded(tmp_path):
+    p, task, train_set, val_set = _setup()
+    train(task, train_set, val_set, p.train, tmp_path / "first", progress=False, log=lambda m: None)
+    start = _weights(tmp_path / "first")
+    p2 = rgb2uv_preset("tiny", contact_loss="bce", contact_pos_weight=5.0)
+    task2 = RGB2UVTask(p2.net, p2.weights, preset="tiny", init=tmp_path / "first" / "last.pt")
+    model = task2.build_model()
+    assert all(torch.equal(model.state_dict()[k], start[k]) for k in start)
+    assert not all(torch.equal(RGB2UVTask(p.net).build_model().state_dict()[k], start[k]) for k in start)
+    with pytest.raises(TrainingInterrupted):
+        train(task2, train_set, val_set, p2.train, tmp_path / "tuned", progress=False, log=lambda m: None,
+              stop_after_steps=2)
+    record = load_checkpoint(tmp_path / "tuned" / "last.pt")["config"]["task"]
+    assert record["weights"]["contact_form"] == "bce" and record["weights"]["contact_pos_weight"] == 5.0
+    assert record["init"].endswith("last.pt")
+    # a network of other options is refused
+    p3 = rgb2uv_preset("cpu")
+    with pytest.raises(ValueError, match="--init: .* other options"):
+        RGB2UVTask(p3.net, init=tmp_path / "first" / "last.pt").build_model()
+
+
 def test_learning_rate_schedule_is_the_papers():
     cfg = rgb2uv_preset("paper").train
     assert [lr_at(cfg, e) for e in (0, 19, 20, 39, 40, 60, 79)] == pytest.approx(

@@ -29,7 +29,8 @@ def rgb2uv_datasets(net, augment, data: Path, val: Path | None, seed: int, mappe
 def run_train_rgb2uv(data: Path, val: Path | None, out: Path, preset: str, *, epochs=None, batch_size=None, lr=None,
                      device: str = "cpu", seed: int = 0, workers: int = 0, root: str | None = None,
                      backbone_weights: Path | None = None, progress: bool = True, log=print,
-                     stop_after_steps: int | None = None):
+                     stop_after_steps: int | None = None, init: Path | None = None,
+                     contact_loss: str | None = None, contact_pos_weight: float | None = None):
     """Train RGB2UV with a preset (``uvmodel.train.presets``) into ``out``; resumes from out/last.pt."""
     import torch
 
@@ -38,8 +39,8 @@ def run_train_rgb2uv(data: Path, val: Path | None, out: Path, preset: str, *, ep
     from uvmodel.train.rgb2uv_task import RGB2UVTask
 
     p = rgb2uv_preset(preset, epochs=epochs, batch_size=batch_size, lr=lr, device=device, seed=seed,
-                      workers=workers, root=root)
-    task = RGB2UVTask(p.net, p.weights, preset=p.name, backbone_weights=backbone_weights)
+                      workers=workers, root=root, contact_loss=contact_loss, contact_pos_weight=contact_pos_weight)
+    task = RGB2UVTask(p.net, p.weights, preset=p.name, backbone_weights=backbone_weights, init=init)
     train_set, val_set = rgb2uv_datasets(p.net, p.augment, data, val, seed, task.mapper)
     if val is None:
         log("no --val: validating on the first 32 training samples (not a held-out score)")
@@ -51,7 +52,8 @@ def run_train_rgb2uv(data: Path, val: Path | None, out: Path, preset: str, *, ep
         (out / "command.json").write_text(json.dumps({
             "command": "uvmodel " + " ".join(shlex.quote(a) for a in sys.argv[1:]), "preset": p.name,
             "data": str(data), "val": None if val is None else str(val), "torch": torch.__version__,
-            "backbone_weights": None if backbone_weights is None else str(backbone_weights)}, indent=1) + "\n")
+            "backbone_weights": None if backbone_weights is None else str(backbone_weights),
+            "init": None if init is None else str(init)}, indent=1) + "\n")
     return train(task, train_set, val_set, p.train, out, progress=progress, log=log,
                  stop_after_steps=stop_after_steps)
 

@@ -6,7 +6,7 @@ import torch
 
 from uvmodel.checks import check_shape
 
-__all__ = ["contact_loss", "gradient_loss", "kl_loss", "masked_l1", "penetration_loss", "root_loss", "ssim_loss",
+__all__ = ["contact_bce_loss", "contact_loss", "gradient_loss", "kl_loss", "masked_l1", "penetration_loss", "root_loss", "ssim_loss",
            "texture_loss", "uv_loss", "vertex_loss"]
 
 
@@ -62,6 +62,28 @@ def contact_loss(contact_logits: torch.Tensor, M_con: torch.Tensor, M: torch.Ten
         contact_logits: (B, 1, R, R) float. M_con: (B, 1, R, R) float 0/1. M: (B or 1, 1, R, R) float 0/1.
     """
     return masked_l1(torch.sigmoid(contact_logits), M_con, M)
+
+
+def contact_bce_loss(contact_logits: torch.Tensor, M_con: torch.Tensor, M: torch.Tensor,
+                     pos_weight: float = 10.0) -> torch.Tensor:
+    """Weighted binary cross-entropy on the contact logits, mean over the atlas texels (ours, beside the paper's L1).
+
+    Contact texels are rare (about 0.8 % of the atlas at R 32 on our data), and L1 on the sigmoid is then
+    minimised by predicting no contact anywhere; ``pos_weight`` multiplies the loss of the contact texels.
+
+    Args:
+        contact_logits: (B, 1, R, R) float. M_con: (B, 1, R, R) float 0/1. M: (B or 1, 1, R, R) float 0/1.
+        pos_weight: > 0; 1 is plain BCE.
+    """
+    check_shape("contact_logits", contact_logits, ("B", 1, "H", "W"))
+    check_shape("M_con", M_con, tuple(contact_logits.shape))
+    if not pos_weight > 0:
+        raise ValueError(f"pos_weight: expected > 0, got {pos_weight}")
+    per_texel = torch.nn.functional.binary_cross_entropy_with_logits(
+        contact_logits, M_con, pos_weight=torch.tensor(float(pos_weight), dtype=contact_logits.dtype,
+                                                        device=contact_logits.device), reduction="none")
+    Mb = M.expand_as(per_texel)
+    return (per_texel * Mb).sum() / Mb.sum().clamp_min(1.0)
 
 
 def vertex_loss(V_hat: torch.Tensor, V: torch.Tensor) -> torch.Tensor:

@@ -40,8 +40,10 @@ _RGB2UV = {
                   AugmentConfig(scale=(0.9, 1.1), rotation_rad=0.3, shift=0.05),
                   # L_texture (about 3: 1 - SSIM is about 0.3 times 10) at the paper's weight 10 was 97 % of
                   # the loss, at weight 1 still 88 %, and the map did not learn (val MPJPE 7-9 cm root-relative
-                  # after 2-4 epochs); at 0.1 it is about as large as the other terms together
-                  LossWeights(texture=0.1)),
+                  # after 2-4 epochs); at 0.1 it is about as large as the other terms together.
+                  # Contact: the paper's L1 on the sigmoid learnt "no contact anywhere" (contact texels are
+                  # 0.8 % of the atlas at R 32): weighted BCE instead (losses.contact_bce_loss)
+                  LossWeights(texture=0.1, contact_form="bce", contact_pos_weight=10.0)),
     "tiny": Preset("tiny", RGB2UVConfig("resnet18", 64, 16, (16, 16, 8)),
                    TrainConfig(epochs=2, batch_size=4, lr=1e-3, steps_per_epoch=3, checkpoint_every=2), None),
 }
@@ -49,14 +51,17 @@ _RGB2UV = {
 
 def rgb2uv_preset(name: str, **overrides) -> Preset:
     """The named preset with loop options overridden (``epochs``, ``batch_size``, ``lr``, ``seed``, ``workers``,
-    ``device``; None values are ignored) and, with ``root``, the root mode."""
+    ``device``; None values are ignored), with ``root`` the root mode, and with ``contact_loss`` (l1|bce) /
+    ``contact_pos_weight`` the contact term's form."""
     if name not in _RGB2UV:
         raise ValueError(f"--preset: expected one of {', '.join(PRESET_NAMES)}, got {name!r}")
     preset = _RGB2UV[name]
     root = overrides.pop("root", None)
+    loss = {k: v for k, v in (("contact_form", overrides.pop("contact_loss", None)),
+                              ("contact_pos_weight", overrides.pop("contact_pos_weight", None))) if v is not None}
     train = replace(preset.train, **{k: v for k, v in overrides.items() if v is not None})
     net = replace(preset.net, root=root) if root else preset.net
-    return replace(preset, train=train, net=net)
+    return replace(preset, train=train, net=net, weights=replace(preset.weights, **loss))
 
 
 @dataclass(frozen=True)
@@ -78,7 +83,9 @@ def _vae_presets():
         "paper": VAEPreset("paper", GraspVAEConfig(uv_resolution=256, latent=128),
                            TrainConfig(epochs=80, batch_size=64, lr=1e-4, milestones=(20, 40, 60)), 256),
         # maps of the cpu RGB2UV (64 px crops, R 32)
-        "cpu": VAEPreset("cpu", GraspVAEConfig(uv_resolution=32, latent=128, object_points=512),
+        # (decoder 128-64-32-32: with the ResNet18 encoder the float16 file stays under 25 MB)
+        "cpu": VAEPreset("cpu", GraspVAEConfig(uv_resolution=32, latent=128, object_points=512,
+                                               decoder_channels=(128, 64, 32, 32)),
                          TrainConfig(epochs=10, batch_size=32, lr=1e-3, milestones=(8,), checkpoint_every=50), 64),
         "tiny": VAEPreset("tiny", GraspVAEConfig(uv_resolution=16, latent=16, object_points=64,
                                                  object_features=32, decoder_channels=(16, 16, 8, 8)),

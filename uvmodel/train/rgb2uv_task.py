@@ -26,6 +26,14 @@ class LossWeights:
     texture: float = 10.0
     ssim: float = 10.0  # inside L_texture: L_pixel + ssim L_SSIM
     root: float = 1.0
+    contact_form: str = "l1"  # "l1": the paper's L1 on the sigmoid; "bce": losses.contact_bce_loss (ours)
+    contact_pos_weight: float = 10.0  # bce only: weight of the contact texels
+
+    def __post_init__(self) -> None:
+        if self.contact_form not in ("l1", "bce"):
+            raise ValueError(f"--contact-loss: expected l1 or bce, got {self.contact_form!r}")
+        if not self.contact_pos_weight > 0:
+            raise ValueError(f"--contact-pos-weight: expected > 0, got {self.contact_pos_weight}")
 
 
 class RGB2UVTask:
@@ -36,12 +44,13 @@ class RGB2UVTask:
     kind = "rgb2uv"
 
     def __init__(self, net: RGB2UVConfig, weights: LossWeights = LossWeights(), hand_model: str = "openhand-right",
-                 mapper=None, preset: str = "", backbone_weights=None) -> None:
+                 mapper=None, preset: str = "", backbone_weights=None, init=None) -> None:
         from graspeval.assets.hands import load_topology
         from uvmodel.uv.mapper import UVMapper
 
         self.net, self.weights, self.hand_model, self.preset = net, weights, hand_model, preset
         self.backbone_weights = backbone_weights
+        self.init = init  # an RGB2UV checkpoint whose weights the network starts from (fine-tuning)
         self.mapper = mapper if mapper is not None else UVMapper(hand_model, net.uv_resolution)
         self.topology = load_topology(hand_model)
 
@@ -51,11 +60,23 @@ class RGB2UVTask:
         model = RGB2UV(self.net)
         if self.backbone_weights is not None:
             load_backbone_weights(model, self.backbone_weights)
+        if self.init is not None:
+            from uvmodel.train.checkpoint import load_checkpoint, model_from_checkpoint
+
+            start = model_from_checkpoint(load_checkpoint(self.init, "rgb2uv"), self.init, RGB2UVConfig, RGB2UV,
+                                          "RGB2UV")
+            if start.config != self.net:
+                raise ValueError(f"--init: {self.init} is a network of other options ({start.config}) than the "
+                                 f"preset's ({self.net})")
+            model.load_state_dict(start.state_dict())
         return model
 
     def config_record(self) -> dict:
-        return {"net": asdict(self.net), "weights": asdict(self.weights), "hand_model": self.hand_model,
-                "preset": self.preset}
+        record = {"net": asdict(self.net), "weights": asdict(self.weights), "hand_model": self.hand_model,
+                  "preset": self.preset}
+        if self.init is not None:
+            record["init"] = str(self.init)
+        return record
 
     def loss(self, model, batch: dict) -> tuple[torch.Tensor, dict[str, float]]:
         from uvmodel.uv.texture_render import texture_loss_inputs
@@ -65,7 +86,8 @@ class RGB2UVTask:
         out = model(batch["image"], object_hint(batch["object_centre"], batch["K"], S))
         M = batch["M"]
         parts = {"uv": losses.uv_loss(out.uv, batch["P"], M), "grad": losses.gradient_loss(out.uv, batch["P"], M),
-                 "contact": losses.contact_loss(out.contact_logits, batch["M_con"], M)}
+                 "contact": (losses.contact_loss(out.contact_logits, batch["M_con"], M) if w.contact_form == "l1" else
+                             losses.contact_bce_loss(out.contact_logits, batch["M_con"], M, w.contact_pos_weight))}
         gt_root = batch["root_depth"]
         # L_V and the render read the mesh from P_hat with the true wrist depth: they judge the map itself
         V_hat = decode_hand(mapper, out.uv, out.contact_logits, out.root_offset, batch["K"], S, "gt",
