@@ -186,9 +186,10 @@ def compare_cmd(runs: list[Path] = typer.Argument(..., help="Run folders (from `
                 seed: int = typer.Option(0, "--seed", help="Seed of the bootstrap."),
                 n_boot: int = typer.Option(1000, "--n-boot", min=1, help="Bootstrap resamples.")) -> None:
     """Compare runs with a baseline: metric table, paired bootstrap intervals, Pareto plot; optional regression gate."""
-    from graspeval.report.compare import CompareConfig, GateError, RunMismatchError, compare_runs, parse_gate
+    from graspeval.report.compare import (CompareConfig, GateError, RunMismatchError, compare_runs, gate_line,
+                                          parse_gate)
     from graspeval.report.compare_report import write_compare
-    from graspeval.report.rundir import METRIC_BY_KEY, RunFolderError, load_run
+    from graspeval.report.rundir import RunFolderError, load_run
 
     try:
         gates = tuple(parse_gate(g) for g in fail_on or [])
@@ -205,11 +206,7 @@ def compare_cmd(runs: list[Path] = typer.Argument(..., help="Run folders (from `
     console.print("\n".join(str(f) for f in files), highlight=False)
     failed = [g for g in result["gates"] if g["failed"]]
     for g in result["gates"]:
-        unit = f" {METRIC_BY_KEY[g['metric']].unit}" if METRIC_BY_KEY[g["metric"]].unit else ""
-        verdict = "FAIL" if g["failed"] else "pass"
-        line = (f"{verdict} {g['rule']}: run {g['run']}: {g['metric']} {g['value']:.4g}{unit} vs baseline "
-                f"{g['baseline']:.4g}{unit}, worse by {g['worsening']:+.4g}{unit} (limit {g['limit']:.4g}{unit})")
-        (err_console if g["failed"] else console).print(line, highlight=False, markup=False)
+        (err_console if g["failed"] else console).print(gate_line(g), highlight=False, markup=False)
     if failed:
         raise typer.Exit(1)
 

@@ -196,7 +196,7 @@ def train_rgb2uv(
     init: Optional[Path] = typer.Option(None, "--init", help="Start from this RGB2UV checkpoint's weights "
                                         "(fine-tuning; a fresh optimiser and schedule)."),
     contact_loss: Optional[str] = typer.Option(None, "--contact-loss",
-                                               help="l1 (the paper's) or bce (weighted; the cpu preset's)."),
+                                               help="l1 (the paper's, the presets') or bce (weighted, ours)."),
     contact_pos_weight: Optional[float] = typer.Option(None, "--contact-pos-weight",
                                                        help="bce: weight of the contact texels."),
 ) -> None:
@@ -302,7 +302,10 @@ def refine(
     max_steps: int = typer.Option(1000, "--max-steps", min=0, help="At most this many steps."),
     w_kl: float = typer.Option(1.0, "--w-kl"), w_pene: float = typer.Option(1.0, "--w-pene"),
     optimizer: str = typer.Option("adam", "--optimizer", help="adam or sgd."),
-    region: str = typer.Option("contact", "--region", help="contact or all: where the inside test runs."),
+    region: str = typer.Option("contact", "--region", help="Where the inside test runs: contact (the predicted "
+                               "contact mask, the paper's), proximity (z_0's vertices within --proximity of the "
+                               "object) or all."),
+    proximity: float = typer.Option(0.004, "--proximity", help="Distance of the proximity region, metres."),
     seed: int = typer.Option(0, "--seed"),
     batch_size: int = typer.Option(32, "--batch-size", min=1), device: str = typer.Option("cpu", "--device"),
 ) -> None:
@@ -317,11 +320,63 @@ def refine(
         _fail(f"--maps: {str(maps)!r} is not a file (`uvmodel predict --save-maps` writes one)")
     try:
         config = RefineConfig(lr=lr, tol=tol, max_steps=max_steps, w_kl=w_kl, w_pene=w_pene, optimizer=optimizer,
-                              region=region, seed=seed)
+                              region=region, proximity_m=proximity, seed=seed)
         path = run_refine(vae, maps, data, out, config, batch_size, device, _err)
     except (CheckpointError, SchemaError, ValueError) as exc:
         _fail(str(exc))
     _err.print(f"wrote {path}, {path.parent / 'refine.json'}, {path.parent / 'trajectories.csv'}", highlight=False)
+
+
+@app.command()
+def sweep(
+    vae: Path = typer.Option(..., "--vae", help="GraspVAE checkpoint."),
+    maps: Path = typer.Option(..., "--maps", help="RGB2UV's maps of --data (`uvmodel predict --save-maps`)."),
+    data: Path = typer.Option(..., "--data", help="Dataset folder the maps were predicted on."),
+    gt: Path = typer.Option(..., "--gt", help="Ground truth (schema v1) the settings are scored against."),
+    out: Path = typer.Option(..., "--out", help="Sweep folder (resumable): settings/, compare/, summary.md."),
+    grid: list[str] = typer.Option(..., "--grid", help="NAME=V1,V2,... (a refine option: lr, tol, max_steps, "
+                                   "w_kl, w_pene, optimizer, region, proximity_m, seed). Repeatable: the product."),
+    baseline: Optional[str] = typer.Option(None, "--baseline", help="The setting the others are compared with, "
+                                           "e.g. \"lr=1e-6,max_steps=1000\" (default: the paper's)."),
+    fail_on: Optional[list[str]] = typer.Option(None, "--fail-on", help="As `graspeval compare`: METRIC:+X or "
+                                                "METRIC:+X%; exit 1 when a setting is worse by more. Repeatable."),
+    region: str = typer.Option("contact", "--region", help="The region of settings that do not sweep it."),
+    max_steps: int = typer.Option(1000, "--max-steps", min=0, help="max_steps of settings that do not sweep it."),
+    workers: int = typer.Option(1, "--workers", min=1, help="graspeval evaluate's worker processes."),
+    no_sim: bool = typer.Option(False, "--no-sim", help="Skip the simulation (SD) in the evaluations."),
+    batch_size: int = typer.Option(32, "--batch-size", min=1), device: str = typer.Option("cpu", "--device"),
+    n_boot: int = typer.Option(1000, "--n-boot", min=1, help="Bootstrap resamples of the comparison."),
+) -> None:
+    """Compare latent-optimisation settings: refine per setting, `graspeval evaluate` each, `graspeval compare`."""
+    from graspeval.io.schema import SchemaError
+    from graspeval.report.compare import GateError, RunMismatchError
+    from graspeval.runner.store import StoreMismatchError
+    from uvmodel.infer.refine import RefineConfig
+    from uvmodel.infer.sweep import SweepError, gate_text, parse_grid, parse_setting, run_sweep
+    from uvmodel.train.checkpoint import CheckpointError
+
+    if not (data / "index.json").is_file():
+        _fail(f"--data: {str(data)!r} is not a dataset folder (no index.json)")
+    for name, path in (("--vae", vae), ("--maps", maps), ("--gt", gt)):
+        if not path.is_file():
+            _fail(f"{name}: {str(path)!r} is not a file")
+    try:
+        axes = parse_grid(grid)
+        base = parse_setting(baseline, axes) if baseline else None
+        result = run_sweep(vae, maps, data, gt, out, axes, baseline=base, gates=fail_on or (),
+                           base=RefineConfig(region=region, max_steps=max_steps), workers=workers,
+                           simulate=not no_sim, batch_size=batch_size, device=device, n_boot=n_boot,
+                           log=lambda m: _err.print(m, highlight=False, markup=False))
+    except (SweepError, GateError, RunMismatchError, StoreMismatchError, CheckpointError, SchemaError,
+            ValueError) as exc:
+        _fail(str(exc))
+    _err.print(f"wrote {out / 'summary.md'}, {out / 'compare' / 'compare.html'}", highlight=False)
+    for g in result["gates"]:
+        _err.print(gate_text(g), highlight=False, markup=False)
+    for label, problem in result["invalid"].items():
+        _err.print(f"setting {label}: invalid output, not evaluated ({problem})", highlight=False, markup=False)
+    if any(g["failed"] for g in result["gates"]):
+        raise typer.Exit(1)
 
 
 @app.command()

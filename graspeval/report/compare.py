@@ -15,6 +15,7 @@ from graspeval.report.bootstrap import paired_bootstrap_ci
 from graspeval.report.rundir import METRIC_BY_KEY, METRICS, RunData
 
 __all__ = [
+    "gate_line",
     "COMPARE_SCHEMA",
     "CompareConfig",
     "Gate",
@@ -223,6 +224,15 @@ def evaluate_gates(result: Mapping[str, Any], gates: Sequence[Gate]) -> list[dic
                            "baseline": d["baseline"], "value": d["value"], "worsening": worsening,
                            "limit": limit, "failed": bool(worsening > limit + tol)})
     return checks
+
+
+def gate_line(check: Mapping[str, Any]) -> str:
+    """One line per gate check, as `graspeval compare` prints it: ``FAIL rule: run r: metric v vs baseline b ...``."""
+    unit = METRIC_BY_KEY[check["metric"]].unit
+    unit = f" {unit}" if unit else ""
+    verdict = "FAIL" if check["failed"] else "pass"
+    return (f"{verdict} {check['rule']}: run {check['run']}: {check['metric']} {check['value']:.4g}{unit} vs baseline "
+            f"{check['baseline']:.4g}{unit}, worse by {check['worsening']:+.4g}{unit} (limit {check['limit']:.4g}{unit})")
 
 
 def compare_runs(runs: Sequence[RunData], config: CompareConfig = CompareConfig()) -> dict[str, Any]:

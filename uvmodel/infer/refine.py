@@ -11,9 +11,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
-__all__ = ["OPTIMIZERS", "RefineConfig", "RefineResult", "load_vae", "refine_batch", "run_refine"]
+__all__ = ["OPTIMIZERS", "REGIONS", "RefineConfig", "RefineResult", "load_vae", "refine_batch", "run_refine"]
 
 OPTIMIZERS = ("adam", "sgd")
+REGIONS = ("contact", "proximity", "all")
 
 
 @dataclass(frozen=True)
@@ -23,7 +24,11 @@ class RefineConfig:
 
     lr: learning rate. tol: a sample stops when its loss changes by less than this between two steps.
     max_steps: at most this many steps. w_kl, w_pene: weights of L_KL and L_pene (metres).
-    optimizer: "adam" or "sgd". region: "contact" (inside test on the predicted contact region) or "all".
+    optimizer: "adam" or "sgd". region: where the inside test runs: "contact" (the paper: the vertices the
+        predicted contact mask marks), "proximity" (ours: the vertices of z_0's mesh within ``proximity_m`` of
+        the object's surface or inside it, fixed for the run - the dataset's contact rule applied to the
+        starting hand, for when the contact head is weak) or "all".
+    proximity_m: the distance of the "proximity" region, metres (4 mm: the contact labels' rule).
     seed: the generator of anything random (nothing is, with these optimisers; kept for the record).
     """
 
@@ -34,13 +39,16 @@ class RefineConfig:
     w_pene: float = 1.0
     optimizer: str = "adam"
     region: str = "contact"
+    proximity_m: float = 0.004
     seed: int = 0
 
     def __post_init__(self) -> None:
         if self.optimizer not in OPTIMIZERS:
             raise ValueError(f"optimizer: expected one of {OPTIMIZERS}, got {self.optimizer!r}")
-        if self.region not in ("contact", "all"):
-            raise ValueError(f"region: expected 'contact' or 'all', got {self.region!r}")
+        if self.region not in REGIONS:
+            raise ValueError(f"region: expected one of {', '.join(REGIONS)}, got {self.region!r}")
+        if not self.proximity_m >= 0:
+            raise ValueError(f"proximity_m: expected >= 0, got {self.proximity_m}")
         if not self.lr > 0 or self.max_steps < 0 or self.tol < 0:
             raise ValueError(f"lr > 0, max_steps >= 0, tol >= 0 expected, got {self.lr}, {self.max_steps}, {self.tol}")
 
@@ -82,9 +90,16 @@ def refine_batch(model, task, batch: dict, config: RefineConfig, sample_ids: lis
     B = mu.shape[0]
     region = batch["region"] if config.region == "contact" else None
 
-    def losses_of(z):
+    def sdf_of(z):
         V = task.decode_verts(model.decode(z, cond), batch["K"], batch["root_hat"])
-        values = task.object_sdf_values(V, batch["object_pose"], list(batch["object_id"]))
+        return V, task.object_sdf_values(V, batch["object_pose"], list(batch["object_id"]))
+
+    if config.region == "proximity" and cond is not None:
+        with torch.no_grad():
+            region = sdf_of(mu)[1] < config.proximity_m
+
+    def losses_of(z):
+        V, values = sdf_of(z)
         kl = 0.5 * z.pow(2).sum(dim=1)  # KL of a point latent against N(0, I), per sample (variance term fixed)
         depth = (-values).clamp(min=0.0)
         inside = values < 0 if region is None else (values < 0) & region

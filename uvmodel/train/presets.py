@@ -41,9 +41,9 @@ _RGB2UV = {
                   # L_texture (about 3: 1 - SSIM is about 0.3 times 10) at the paper's weight 10 was 97 % of
                   # the loss, at weight 1 still 88 %, and the map did not learn (val MPJPE 7-9 cm root-relative
                   # after 2-4 epochs); at 0.1 it is about as large as the other terms together.
-                  # Contact: the paper's L1 on the sigmoid learnt "no contact anywhere" (contact texels are
-                  # 0.8 % of the atlas at R 32): weighted BCE instead (losses.contact_bce_loss)
-                  LossWeights(texture=0.1, contact_form="bce", contact_pos_weight=10.0)),
+                  # Contact stays the paper's L1 (it learns "no contact anywhere" here: contact texels are 0.8 %
+                  # of the atlas at R 32); --contact-loss bce is the option, see assets/models/README.md
+                  LossWeights(texture=0.1)),
     "tiny": Preset("tiny", RGB2UVConfig("resnet18", 64, 16, (16, 16, 8)),
                    TrainConfig(epochs=2, batch_size=4, lr=1e-3, steps_per_epoch=3, checkpoint_every=2), None),
 }

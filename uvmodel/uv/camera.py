@@ -85,7 +85,8 @@ def uvd_to_xyz(uvd: torch.Tensor, K: torch.Tensor, image_size: tuple[int, int], 
     px = (uvd[..., :2] + 1) * size / 2
     z = uvd[..., 2] * config.depth_scale_m + root_depth[:, None]
     homog = torch.cat([px, torch.ones_like(px[..., :1])], dim=-1)
-    rays = torch.linalg.solve(K, homog.transpose(1, 2)).transpose(1, 2)  # K^-1 [x_px, y_px, 1]
+    rays = homog @ torch.linalg.inv(K).transpose(1, 2)  # K^-1 [x_px, y_px, 1] (one 3x3 inverse per sample:
+    # several times faster than a batched solve against N right-hand sides, forward and backward)
     return rays * (z / rays[..., 2])[..., None]
 
 

@@ -1,0 +1,136 @@
+"""`uvmodel sweep`: grid parsing, a two-setting sweep on tiny models (refine, graspeval evaluate with the
+simulation, graspeval compare), a planted worse setting failing the gate (exit 1), resume, refused folders."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from dataclasses import asdict
+from pathlib import Path
+
+import pytest
+import torch
+
+from uvmodel.infer.refine import RefineConfig
+from uvmodel.infer.sweep import Setting, SweepError, parse_grid, parse_setting, run_sweep, settings_of
+
+DEMO = Path("assets/demo")
+REPO = Path(__file__).resolve().parents[2]
+BASE = RefineConfig(max_steps=4, region="all")
+
+
+def test_grid_parsing_casts_by_option_type_and_names_mistakes():
+    grid = parse_grid(["lr=1e-6, 1e-2", "max_steps=10,100", "optimizer=adam,sgd"])
+    assert grid == [("lr", [1e-6, 1e-2]), ("max_steps", [10, 100]), ("optimizer", ["adam", "sgd"])]
+    assert isinstance(grid[1][1][0], int)
+    settings = settings_of(grid)
+    assert len(settings) == 8 and settings[1].label == "lr=1e-06 max_steps=10 optimizer=sgd"
+    assert settings[0].slug == "lr1e-06_max_steps10_optimizeradam"
+    assert settings[0].config(RefineConfig()).lr == 1e-6 and settings[7].config(RefineConfig()).max_steps == 100
+    for bad, match in ((["speed=1"], "unknown option 'speed'"), (["lr=fast"], "'fast' is not a float"),
+                       (["lr"], "expected NAME=V1,V2"), (["lr=1,1"], "repeated"), (["lr=1", "lr=2"], "twice"),
+                       (["max_steps=1.5"], "not a int"), (["lr=nan"], "not finite"), ([], "at least one axis")):
+        with pytest.raises(SweepError, match=match):
+            parse_grid(bad)
+    assert parse_setting("max_steps=10, lr=1e-2", grid[:2]) == Setting((("lr", 1e-2), ("max_steps", 10)))
+    with pytest.raises(SweepError, match=r"missing \['max_steps'\]"):
+        parse_setting("lr=1e-2", grid[:2])
+    with pytest.raises(SweepError, match=r"not in the grid \['w_kl'\]"):
+        parse_setting("lr=1e-2,max_steps=10,w_kl=2", grid[:2])
+
+
+@pytest.fixture(scope="module")
+def tiny_inputs(tmp_path_factory):
+    """A tiny GraspVAE and the maps of a tiny RGB2UV on 4 demo samples."""
+    from uvmodel.infer.predict import load_rgb2uv, predict_dataset, write_prediction
+    from uvmodel.nets.rgb2uv import RGB2UV
+    from uvmodel.train.checkpoint import save_checkpoint
+    from uvmodel.train.commands import run_train_vae
+    from uvmodel.train.presets import rgb2uv_preset
+    from uvmodel.uv import DataConfig, HandObjectDataset, SynthReader
+
+    root = tmp_path_factory.mktemp("sweep_inputs")
+    run_train_vae("graspvae", DEMO, None, None, None, root / "vae", "tiny", progress=False, log=lambda m: None)
+    net = rgb2uv_preset("tiny").net
+    torch.manual_seed(0)
+    save_checkpoint(root / "r.pt", kind="rgb2uv", config={"task": {"net": asdict(net)}},
+                    model=RGB2UV(net).state_dict())
+    rgb, _ = load_rgb2uv(root / "r.pt")
+    ds = HandObjectDataset(SynthReader(DEMO), DataConfig(image_size=64, uv_resolution=16, texture_target=False))
+    write_prediction(root / "p.npz", *predict_dataset(rgb, ds, "object", indices=range(4)), "openhand-right", {},
+                     maps=root / "maps.npz")
+    import numpy as np
+
+    with np.load(DEMO / "gt.npz", allow_pickle=False) as gt:  # the ground truth of the 4 predicted samples
+        np.savez(root / "gt.npz", **{k: gt[k] if gt[k].ndim == 0 else gt[k][:4] for k in gt.files})
+    return root / "vae" / "best.pt", root / "maps.npz", root / "gt.npz"
+
+
+def _mtimes(out: Path) -> dict[str, int]:
+    return {p.parent.name: p.stat().st_mtime_ns for p in (out / "settings").glob("*/refine.json")}
+
+
+def test_two_setting_sweep_gates_a_planted_worse_setting_and_resumes(tiny_inputs, tmp_path):
+    vae, maps, GT = tiny_inputs
+    out = tmp_path / "sweep"
+    quiet = dict(base=BASE, progress=False, log=lambda m: None, n_boot=200)
+    # lr 30: Adam moves every latent coordinate by about 30 per step, pushing the tiny decoder's hand into the
+    # object (a planted, much worse setting: PD rises from about 2 to about 11 mm)
+    result = run_sweep(vae, maps, DEMO, GT, out, parse_grid(["lr=1e-6,30"]), gates=["pd_mm:+50%"], **quiet)
+    assert result["baseline"] == "lr=1e-06" and result["invalid"] == {}
+    [gate] = result["gates"]
+    assert gate["run"] == "lr=30" and gate["failed"] and gate["value"] > 1.5 * gate["baseline"]
+    paired = result["paired"]["lr=30"]["pd_mm"]
+    assert paired["low"] > 0  # the interval excludes 0
+    for slug in ("lr1e-06", "lr30"):
+        metrics = json.loads((out / "settings" / slug / "eval" / "metrics.json").read_text())
+        assert metrics["n_samples"] == 4 and metrics["sd_cm"] is not None  # the simulation ran
+        record = json.loads((out / "settings" / slug / "refine.json").read_text())
+        assert record["settings"]["max_steps"] == 4 and record["settings"]["region"] == "all"
+    summary = (out / "summary.md").read_text()
+    assert "| lr=1e-06 |" in summary and "| lr=30 |" in summary and "FAIL pd_mm:+50%: run lr=30" in summary
+    rows = (out / "summary.csv").read_text().splitlines()
+    assert len(rows) == 3 and rows[0].startswith("setting,lr,refine_s,steps_mean")
+    assert (out / "compare" / "compare.html").is_file() and (out / "trajectories.png").stat().st_size > 5000
+    # the same command again redoes nothing; a grown grid runs only its new setting. lr 1e4 explodes: the
+    # setting is reported invalid (graspeval refuses its hands) and fails every gate, the sweep goes on
+    before = _mtimes(out)
+    run_sweep(vae, maps, DEMO, GT, out, parse_grid(["lr=1e-6,30"]), **quiet)
+    assert _mtimes(out) == before
+    grown = run_sweep(vae, maps, DEMO, GT, out, parse_grid(["lr=1e-6,30,1e-3,1e4"]), gates=["pd_mm:+50%"], **quiet)
+    after = _mtimes(out)
+    assert set(after) == {"lr1e-06", "lr30", "lr0.001"} and all(after[k] == before[k] for k in before)
+    assert [r["name"] for r in grown["runs"]] == ["lr=1e-06", "lr=30", "lr=0.001"]
+    assert list(grown["invalid"]) == ["lr=10000"] and "beyond 10 m" in grown["invalid"]["lr=10000"]
+    assert {g["run"]: g["failed"] for g in grown["gates"]} == {"lr=30": True, "lr=0.001": False, "lr=10000": True}
+    assert "| lr=10000 | invalid output" in (out / "summary.md").read_text()
+    # a folder of other inputs is refused before any work
+    with pytest.raises(SweepError, match="holds a sweep of other inputs \\(gt_sha256 differ\\)"):
+        run_sweep(vae, maps, DEMO, DEMO / "pred_small.npz", out, parse_grid(["lr=1e-6"]), **quiet)
+
+    # the CLI on the finished folder: the gate fails -> exit 1; a tolerant gate passes -> exit 0
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    cmd = [sys.executable, "-m", "uvmodel", "sweep", "--vae", str(vae), "--maps", str(maps), "--data", str(DEMO),
+           "--gt", str(GT), "--out", str(out), "--grid", "lr=1e-6,30", "--region", "all", "--max-steps", "4",
+           "--n-boot", "200"]
+    res = subprocess.run(cmd + ["--fail-on", "pd_mm:+50%"], capture_output=True, text=True, env=env, cwd=REPO)
+    assert res.returncode == 1, res.stderr[-2000:]
+    assert "FAIL pd_mm:+50%: run lr=30" in res.stderr and "Traceback" not in res.stderr
+    res = subprocess.run(cmd + ["--fail-on", "pd_mm:+100000%"], capture_output=True, text=True, env=env, cwd=REPO)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert _mtimes(out) == after
+
+
+def test_cli_user_mistakes_exit_2_without_traceback(tiny_inputs, tmp_path):
+    vae, maps, GT = tiny_inputs
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    base = [sys.executable, "-m", "uvmodel", "sweep", "--vae", str(vae), "--maps", str(maps), "--data", str(DEMO),
+            "--gt", str(GT), "--out", str(tmp_path / "s")]
+    for extra, message in ((["--grid", "speed=1,2"], "unknown option 'speed'"),
+                           (["--grid", "lr=1e-6,1e-3", "--baseline", "max_steps=3"], "not in the grid"),
+                           (["--grid", "lr=1e-6", "--fail-on", "mpjpe_cm:+x"], "mpjpe_cm:+x")):
+        res = subprocess.run(base + extra, capture_output=True, text=True, env=env, cwd=REPO)
+        assert res.returncode == 2 and message in res.stderr and "Traceback" not in res.stderr, res.stderr[-1500:]
+    assert not (tmp_path / "s" / "settings").exists()  # nothing was refined

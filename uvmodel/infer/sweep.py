@@ -1,0 +1,326 @@
+"""`uvmodel sweep`: refine once per optimiser setting of a grid, evaluate each result with graspeval (simulation
+included) and compare every setting with a baseline setting through `graspeval compare` (paired intervals,
+Pareto plot, regression gates). Resumable: a setting whose refinement and evaluation are complete is not redone.
+
+Folder layout (``out``)::
+
+    sweep.json            inputs (checkpoint, maps, data, ground truth with their sha256) and the grid
+    settings/<slug>/      refined.npz, refine.json, trajectories.csv, eval/ (a graspeval run folder)
+    compare/              compare.md, compare.html, compare.json (graspeval compare, baseline first)
+    summary.md, summary.csv, trajectories.png
+"""
+
+from __future__ import annotations
+
+import csv
+import itertools
+import json
+import math
+import os
+import shutil
+from dataclasses import asdict, dataclass, fields, replace
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+from uvmodel.infer.refine import RefineConfig
+
+__all__ = ["SWEEP_FORMAT", "SweepError", "Setting", "parse_grid", "parse_setting", "run_sweep", "settings_of"]
+
+SWEEP_FORMAT = "uvmodel-sweep/1"
+SUMMARY_METRICS = ("mpjpe_cm", "mpvpe_cm", "pd_mm", "siv_cm3", "sd_cm", "contact_iou")
+PAIRED_METRICS = ("mpjpe_cm", "pd_mm", "sd_cm")
+_FIELDS = {f.name: f for f in fields(RefineConfig)}
+
+
+class SweepError(ValueError):
+    """A grid, baseline or sweep folder that cannot be used (the message names it)."""
+
+
+@dataclass(frozen=True)
+class Setting:
+    """One point of the grid: the options it sets (name -> value, in grid order) on top of ``base``."""
+
+    values: tuple[tuple[str, Any], ...]
+
+    @property
+    def label(self) -> str:
+        """``lr=1e-06 max_steps=100``: how the setting is named in every table."""
+        return " ".join(f"{k}={_fmt(v)}" for k, v in self.values)
+
+    @property
+    def slug(self) -> str:
+        """A folder name: ``lr1e-06_max_steps100``."""
+        return "_".join(f"{k}{_fmt(v)}" for k, v in self.values).replace("/", "-") or "defaults"
+
+    def config(self, base: RefineConfig) -> RefineConfig:
+        return replace(base, **dict(self.values))
+
+
+def _fmt(value: Any) -> str:
+    return f"{value:g}" if isinstance(value, float) else str(value)
+
+
+def _cast(name: str, text: str, where: str) -> Any:
+    if name not in _FIELDS:
+        raise SweepError(f"{where}: unknown option {name!r}; expected one of {', '.join(_FIELDS)}")
+    kind = type(getattr(RefineConfig(), name))
+    try:
+        value = kind(float(text)) if kind is int and float(text).is_integer() else kind(text)
+    except ValueError:
+        raise SweepError(f"{where}: {name}={text!r} is not a {kind.__name__}") from None
+    if isinstance(value, float) and not math.isfinite(value):
+        raise SweepError(f"{where}: {name}={text!r} is not finite")
+    return value
+
+
+def parse_grid(axes: Sequence[str]) -> list[tuple[str, list[Any]]]:
+    """``["lr=1e-6,1e-4", "max_steps=100,1000"]`` -> [("lr", [1e-6, 1e-4]), ("max_steps", [100, 1000])].
+
+    Raises SweepError for an unknown option, a value of the wrong type, an empty or repeated axis.
+    """
+    grid, seen = [], set()
+    for axis in axes:
+        name, sep, values = axis.partition("=")
+        name = name.strip()
+        where = f"--grid {axis!r}"
+        if not sep or not values.strip():
+            raise SweepError(f"{where}: expected NAME=V1,V2,..., e.g. lr=1e-6,1e-4")
+        if name in seen:
+            raise SweepError(f"{where}: {name} is given twice")
+        seen.add(name)
+        parsed = [_cast(name, v.strip(), where) for v in values.split(",")]
+        if len(set(parsed)) != len(parsed):
+            raise SweepError(f"{where}: a value is repeated")
+        grid.append((name, parsed))
+    if not grid:
+        raise SweepError("--grid: at least one axis expected, e.g. --grid lr=1e-6,1e-4")
+    return grid
+
+
+def parse_setting(text: str, grid: list[tuple[str, list[Any]]]) -> Setting:
+    """A ``--baseline "lr=1e-6,max_steps=1000"``: every grid axis must be given (other options are the sweep's)."""
+    given = {}
+    for part in filter(None, (p.strip() for p in text.split(","))):
+        name, sep, value = part.partition("=")
+        if not sep:
+            raise SweepError(f"--baseline {text!r}: expected NAME=V pairs separated by commas")
+        given[name.strip()] = _cast(name.strip(), value.strip(), f"--baseline {text!r}")
+    names = [n for n, _ in grid]
+    missing, extra = [n for n in names if n not in given], [n for n in given if n not in names]
+    if missing or extra:
+        raise SweepError(f"--baseline {text!r}: expected a value for each grid axis ({', '.join(names)}); "
+                         f"missing {missing or 'none'}, not in the grid {extra or 'none'}")
+    return Setting(tuple((n, given[n]) for n in names))
+
+
+def settings_of(grid: list[tuple[str, list[Any]]]) -> list[Setting]:
+    """The grid's settings, in order (the last axis varies fastest)."""
+    names = [n for n, _ in grid]
+    return [Setting(tuple(zip(names, combo))) for combo in itertools.product(*(v for _, v in grid))]
+
+
+def default_baseline(grid: list[tuple[str, list[Any]]], base: RefineConfig) -> Setting:
+    """The paper's setting on the grid's axes: ``base``'s value of each axis."""
+    return Setting(tuple((n, getattr(base, n)) for n, _ in grid))
+
+
+def _inputs_record(vae: Path, maps: Path, data: Path, gt: Path, base: RefineConfig, simulate: bool) -> dict:
+    from graspeval.io.hashing import sha256_file
+
+    return {"format": SWEEP_FORMAT, "vae_sha256": sha256_file(vae), "maps_sha256": sha256_file(maps),
+            "gt_sha256": sha256_file(gt), "data": str(Path(data).resolve()), "base_settings": asdict(base),
+            "simulate": simulate}
+
+
+def _complete(folder: Path) -> bool:
+    """Refined and evaluated, or found invalid (the folder's name and sweep.json fix the settings)."""
+    return ((folder / "refine.json").is_file() and (folder / "eval" / "metrics.json").is_file()) or \
+        (folder / INVALID).is_file()
+
+
+INVALID = "invalid.txt"  # a setting whose refined hands graspeval refuses: the problems, one per line
+
+
+def run_sweep(vae: Path, maps: Path, data: Path, gt: Path, out: Path, grid: list[tuple[str, list[Any]]], *,
+              baseline: Setting | None = None, gates: Sequence[str] = (), base: RefineConfig = RefineConfig(),
+              workers: int = 1, simulate: bool = True, batch_size: int = 32, device: str = "cpu",
+              progress: bool = True, log: Callable[[str], None] = print, n_boot: int = 1000) -> dict:
+    """Refine, evaluate and compare every setting of ``grid``; returns the compare document (gates included).
+
+    The baseline (default: ``base``'s values on the grid's axes, the paper's) is added to the settings when
+    the grid does not hold it. A sweep folder made from other inputs is refused (SweepError), so a rerun of
+    the same command only does the settings not finished.
+    """
+    from graspeval.evaluate import EvaluateConfig, evaluate
+    from graspeval.io.schema import SchemaError
+    from graspeval.report.compare import CompareConfig, compare_runs, parse_gate
+    from graspeval.report.compare_report import write_compare
+    from graspeval.report.rundir import load_run
+    from uvmodel.infer.refine import run_refine
+
+    parsed_gates = tuple(parse_gate(g) for g in gates)  # a malformed gate fails before any work
+    settings = settings_of(grid)
+    baseline = baseline or default_baseline(grid, base)
+    if baseline not in settings:
+        settings.insert(0, baseline)
+        log(f"baseline {baseline.label} is not in the grid: added")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    record = _inputs_record(vae, maps, data, gt, base, simulate)
+    sweep_json = out / "sweep.json"
+    if sweep_json.is_file():
+        old = json.loads(sweep_json.read_text())
+        diff = [k for k in record if old.get(k) != record[k]]
+        if diff:
+            raise SweepError(f"--out: {out} holds a sweep of other inputs ({', '.join(diff)} differ); "
+                             "use another folder")
+    record["grid"] = [[n, v] for n, v in grid]
+    record["baseline"] = baseline.label
+    tmp = sweep_json.with_name(".sweep.json.tmp")
+    tmp.write_text(json.dumps(record, indent=1) + "\n")
+    os.replace(tmp, sweep_json)
+
+    from rich.console import Console
+
+    console = Console(stderr=True, quiet=not progress)
+    for i, setting in enumerate(settings, 1):
+        folder = out / "settings" / setting.slug
+        if _complete(folder):
+            log(f"[{i}/{len(settings)}] {setting.label}: done before, kept")
+            continue
+        try:
+            if not (folder / "refine.json").is_file():  # refine.json is written last: a finished refinement
+                log(f"[{i}/{len(settings)}] {setting.label}: refine")
+                shutil.rmtree(folder / "eval", ignore_errors=True)  # an evaluation of an unfinished file
+                run_refine(vae, maps, data, folder / "refined.npz", setting.config(base), batch_size, device,
+                           console)
+            log(f"[{i}/{len(settings)}] {setting.label}: evaluate")
+            evaluate(folder / "refined.npz", folder / "eval", gt,
+                     EvaluateConfig(workers=workers, simulate=simulate, progress=progress))
+        except SchemaError as err:  # e.g. an exploding learning rate: a result of the sweep, not a crash
+            problems = [str(p) for p in err.problems]
+            folder.mkdir(parents=True, exist_ok=True)
+            (folder / INVALID).write_text("\n".join(problems) + "\n")
+            log(f"[{i}/{len(settings)}] {setting.label}: refined hands are invalid ({len(problems)} problems, "
+                f"first: {problems[0]})")
+
+    invalid = {s.label: (out / "settings" / s.slug / INVALID).read_text().splitlines()[0]
+               for s in settings if (out / "settings" / s.slug / INVALID).is_file()}
+    if baseline.label in invalid:
+        raise SweepError(f"--baseline {baseline.label}: its refined hands are invalid ({invalid[baseline.label]}); "
+                         "nothing to compare with")
+    ordered = [baseline] + [s for s in settings if s != baseline and s.label not in invalid]
+    runs = [load_run(out / "settings" / s.slug / "eval") for s in ordered]
+    if len(runs) > 1:
+        result = compare_runs(runs, CompareConfig(baseline=0, gates=parsed_gates,
+                                                  names=tuple(s.label for s in ordered), n_boot=n_boot))
+        write_compare(result, out / "compare")
+    else:
+        result = {"baseline": baseline.label, "runs": [], "paired": {}, "gates": []}
+    # a setting with invalid output fails every gate: it is worse than any number
+    result["invalid"] = invalid
+    result["gates"] = list(result["gates"]) + [
+        {"rule": g.rule, "run": label, "metric": g.metric, "failed": True, "invalid": problem}
+        for g in parsed_gates for label, problem in invalid.items()]
+    _write_summary(out, ordered, result)
+    _plot_trajectories(out, ordered)
+    return result
+
+
+def _write_summary(out: Path, ordered: list[Setting], result: dict) -> None:
+    """summary.csv (one row per setting) and summary.md (the table a reader starts with)."""
+    rows = []
+    for s in ordered:
+        rec = json.loads((out / "settings" / s.slug / "refine.json").read_text())
+        metrics = json.loads((out / "settings" / s.slug / "eval" / "metrics.json").read_text())
+        row = {"setting": s.label, **{k: v for k, v in s.values}, "refine_s": rec["seconds"],
+               "steps_mean": rec["steps_mean"], "steps_max": rec["steps_max"]}
+        row.update({k: metrics.get(k) for k in SUMMARY_METRICS})
+        paired = result["paired"].get(s.label, {})
+        for k in PAIRED_METRICS:
+            ci = paired.get(k)
+            row[f"d_{k}"] = None if ci is None else ci["mean"]
+            row[f"d_{k}_low"] = None if ci is None else ci["low"]
+            row[f"d_{k}_high"] = None if ci is None else ci["high"]
+        rows.append(row)
+    with (out / "summary.csv").open("w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+
+    def num(v, fmt=".3f"):
+        return "n/a" if v is None else format(v, fmt)
+
+    def ci(r, k):
+        if r[f"d_{k}"] is None:
+            return "baseline"
+        mark = "" if r[f"d_{k}_low"] <= 0 <= r[f"d_{k}_high"] else " *"
+        return f"{r[f'd_{k}']:+.3f} [{r[f'd_{k}_low']:+.3f}, {r[f'd_{k}_high']:+.3f}]{mark}"
+
+    lines = [f"# uvmodel sweep: {len(ordered)} settings, baseline {ordered[0].label}", "",
+             "Every setting refines the same RGB2UV maps; each is scored by `graspeval evaluate` and compared with "
+             "the baseline by `graspeval compare` (compare/compare.md, compare/compare.html). Differences are "
+             "setting minus baseline with paired bootstrap 95 % intervals; `*` marks an interval that excludes 0.",
+             "", "| setting | refine s | steps mean / max | MPJPE cm | MPVPE cm | PD mm | SIV cm^3 | SD cm | "
+             "contact IoU | dMPJPE cm | dPD mm | dSD cm |", "|" + "---|" * 13]
+    for r in rows:
+        lines.append(f"| {r['setting']} | {r['refine_s']:.1f} | {r['steps_mean']:.1f} / {r['steps_max']} | "
+                     f"{num(r['mpjpe_cm'])} | {num(r['mpvpe_cm'])} | {num(r['pd_mm'])} | {num(r['siv_cm3'])} | "
+                     f"{num(r['sd_cm'])} | {num(r['contact_iou'])} | {ci(r, 'mpjpe_cm')} | {ci(r, 'pd_mm')} | "
+                     f"{ci(r, 'sd_cm')} |")
+    for label, problem in result.get("invalid", {}).items():
+        lines.append(f"| {label} | invalid output, not evaluated: {problem} |" + " |" * 11)
+    failed = [g for g in result.get("gates", []) if g["failed"]]
+    if result.get("gates"):
+        lines += ["", f"Gates: {len(result['gates']) - len(failed)} passed, {len(failed)} failed."]
+        lines += [f"- {gate_text(g)}" for g in failed]
+    lines += ["", "![mean L_pene and L_KL along the optimisation](trajectories.png)", ""]
+    (out / "summary.md").write_text("\n".join(lines))
+
+
+def gate_text(check: dict) -> str:
+    """A gate check as a line: graspeval's wording, or the setting's invalid output."""
+    if "invalid" in check:
+        return f"FAIL {check['rule']}: run {check['run']}: invalid output ({check['invalid']})"
+    from graspeval.report.compare import gate_line
+
+    return gate_line(check)
+
+
+def _plot_trajectories(out: Path, ordered: list[Setting]) -> None:
+    """trajectories.png: mean L_pene (mm) and mean L_KL over the samples at each step, one line per setting
+    (a sample that stopped keeps its last value)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    for s in ordered:
+        path = out / "settings" / s.slug / "trajectories.csv"
+        last: dict[str, tuple[float, float]] = {}
+        by_step: dict[int, dict[str, tuple[float, float]]] = {}
+        with path.open() as fh:
+            for row in csv.DictReader(fh):
+                by_step.setdefault(int(row["step"]), {})[row["sample_id"]] = (float(row["pene_m"]), float(row["kl"]))
+        if not by_step:
+            continue
+        steps = sorted(by_step)
+        pene, kl = [], []
+        for t in steps:
+            last.update(by_step[t])
+            vals = np.array(list(last.values()))
+            pene.append(vals[:, 0].mean() * 1000)
+            kl.append(vals[:, 1].mean())
+        axes[0].plot(steps, pene, label=s.label)
+        axes[1].plot(steps, kl, label=s.label)
+    axes[0].set(xlabel="step", ylabel="mean L_pene (mm)", title="penetration term")
+    axes[1].set(xlabel="step", ylabel="mean L_KL", title="KL term")
+    for ax in axes:
+        ax.set_xscale("symlog", linthresh=10)
+        ax.grid(alpha=0.3)
+    axes[1].legend(fontsize=7, loc="best")
+    fig.tight_layout()
+    fig.savefig(out / "trajectories.png", dpi=110)
+    plt.close(fig)
