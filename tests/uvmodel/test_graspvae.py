@@ -82,3 +82,32 @@ def test_penetration_loss_from_the_sdf_grid_agrees_with_graspeval_pd():
     pd_m, exact_inside = penetration_depth(pts, ObjectGeometry(obj.vertices, obj.faces))
     assert np.mean(exact_inside == inside) > 0.97  # the grid's inside test matches graspeval's winding number
     assert float(np.max(-values.numpy())) == pytest.approx(pd_m, abs=2e-3)  # deepest vertex: PD
+
+
+def test_region_lookup_equals_the_masked_whole_hand_lookup_and_its_gradient():
+    """object_sdf_values with a region looks up only the region's vertices; L_pene and its gradient are those of
+    the whole-hand lookup masked by the region."""
+    from uvmodel.train.graspvae_task import VAETask
+    from uvmodel.train.presets import vae_preset
+
+    p = vae_preset("tiny", True)
+    task = VAETask(p.net, p.image_size)
+    gen = torch.Generator().manual_seed(0)
+    B, V = 3, 50
+    pose = torch.eye(4, dtype=torch.float64).repeat(B, 1, 1)
+    pose[:, :3, 3] = torch.tensor([0.0, 0.0, 0.5], dtype=torch.float64)
+    ids = ["003_cracker_box", "011_banana", "003_cracker_box"]
+    verts = (pose[:, None, :3, 3] + 0.06 * (torch.rand(B, V, 3, generator=gen, dtype=torch.float64) - 0.5))
+    region = torch.rand(B, V, generator=gen) < 0.3
+    a = verts.clone().requires_grad_(True)
+    whole = task.object_sdf_values(a, pose, ids)
+    la = losses.penetration_loss(whole, region)
+    la.backward()
+    b = verts.clone().requires_grad_(True)
+    part = task.object_sdf_values(b, pose, ids, region)
+    lb = losses.penetration_loss(part, region)
+    lb.backward()
+    assert torch.equal(part[region], whole[region]) and torch.isinf(part[~region]).all()
+    assert (whole < 0).any() and la.item() > 0  # some vertices are inside: the comparison can fail
+    assert lb.item() == pytest.approx(la.item(), abs=1e-15)
+    assert torch.allclose(a.grad, b.grad, atol=1e-15)

@@ -149,3 +149,31 @@ def test_refine_lowers_penetration_and_hand_only_decodes_without_steps(tmp_path)
     from graspeval.io.schema import read_hand_set
 
     assert len(read_hand_set(out).sample_id) == 4
+
+
+def test_refine_proximity_region(tmp_path):
+    """--region proximity: z_0's vertices within proximity_m of the object (or inside). At 1 m it holds every
+    vertex (the same run as "all"); at 0 m only z_0's inside vertices, so step 0 is still the same loss."""
+    from uvmodel.infer.refine import RefineConfig, load_vae, refine_batch
+    from uvmodel.train.commands import vae_datasets
+    from uvmodel.train.presets import vae_preset
+
+    run_train_vae("graspvae", DEMO, None, None, None, tmp_path / "g", "tiny", **quiet)
+    model, task, _ = load_vae(tmp_path / "g" / "best.pt")
+    ds, _ = vae_datasets(vae_preset("tiny", True), DEMO, None, None, None, 0.05, 0, task.mapper)
+    batch = torch.utils.data.default_collate([ds[i] for i in range(6)])
+    ids = list(batch["sample_id"])
+    z0 = refine_batch(model, task, batch, RefineConfig(max_steps=0), ids).verts
+    batch["object_pose"][:, :3, 3] = torch.as_tensor(z0.mean(axis=1), dtype=batch["object_pose"].dtype)  # into the hand
+    kw = dict(lr=0.05, max_steps=5, tol=0.0)
+    every = refine_batch(model, task, batch, RefineConfig(region="all", **kw), ids)
+    wide = refine_batch(model, task, batch, RefineConfig(region="proximity", proximity_m=1.0, **kw), ids)
+    rows = lambda r: np.array([row[2:] for row in r.trajectory])  # noqa: E731
+    assert np.allclose(every.verts, wide.verts, atol=1e-9) and np.allclose(rows(every), rows(wide), atol=1e-9)
+    tight = refine_batch(model, task, batch, RefineConfig(region="proximity", proximity_m=0.0, **kw), ids)
+    step0 = lambda r: np.array([row[2:] for row in r.trajectory if row[1] == 0])  # noqa: E731
+    assert not np.allclose(rows(tight), rows(every), atol=1e-9)  # later steps differ: the region is smaller
+    assert np.allclose(step0(tight), step0(every), atol=1e-9)
+    assert (step0(every)[:, 2] > 0).sum() >= 3  # samples penetrate: the equality can fail
+    with pytest.raises(ValueError, match="region: expected one of contact, proximity, all"):
+        RefineConfig(region="near")

@@ -90,16 +90,16 @@ def refine_batch(model, task, batch: dict, config: RefineConfig, sample_ids: lis
     B = mu.shape[0]
     region = batch["region"] if config.region == "contact" else None
 
-    def sdf_of(z):
+    def sdf_of(z, where=None):
         V = task.decode_verts(model.decode(z, cond), batch["K"], batch["root_hat"])
-        return V, task.object_sdf_values(V, batch["object_pose"], list(batch["object_id"]))
+        return V, task.object_sdf_values(V, batch["object_pose"], list(batch["object_id"]), where)
 
     if config.region == "proximity" and cond is not None:
         with torch.no_grad():
             region = sdf_of(mu)[1] < config.proximity_m
 
     def losses_of(z):
-        V, values = sdf_of(z)
+        V, values = sdf_of(z, region)  # with a region only its vertices are looked up (the others: +inf)
         kl = 0.5 * z.pow(2).sum(dim=1)  # KL of a point latent against N(0, I), per sample (variance term fixed)
         depth = (-values).clamp(min=0.0)
         inside = values < 0 if region is None else (values < 0) & region

@@ -161,16 +161,32 @@ class VAETask:
             self._sdfs[key] = load_or_compute_sdf(np.asarray(v), np.asarray(f)).to_torch(dtype)
         return self._sdfs[key]
 
-    def object_sdf_values(self, verts: torch.Tensor, object_pose: torch.Tensor, object_id: list[str]) -> torch.Tensor:
-        """(B, V) metres: each sample's object's signed distance at its hand vertices (camera frame in)."""
+    def object_sdf_values(self, verts: torch.Tensor, object_pose: torch.Tensor, object_id: list[str],
+                          region: torch.Tensor | None = None) -> torch.Tensor:
+        """(B, V) metres: each sample's object's signed distance at its hand vertices (camera frame in).
+
+        region: optional (B, V) bool: only these vertices are looked up (the contact region: what makes the
+        inside test cheap); the others get +inf (outside), so a penetration loss over the region is unchanged.
+        """
         from uvmodel.data.sdf import sdf_lookup
 
-        local = (verts - object_pose[:, None, :3, 3]) @ object_pose[:, :3, :3]  # camera -> model frame
-        out = torch.empty(verts.shape[:2], dtype=verts.dtype, device=verts.device)
-        for oid in sorted(set(object_id)):
-            idx = [i for i, o in enumerate(object_id) if o == oid]
-            out[idx] = sdf_lookup(self.sdf(oid, verts.dtype), local[idx])
-        return out
+        if region is None:
+            local = (verts - object_pose[:, None, :3, 3]) @ object_pose[:, :3, :3]  # camera -> model frame
+            out = torch.empty(verts.shape[:2], dtype=verts.dtype, device=verts.device)
+            for oid in sorted(set(object_id)):
+                idx = [i for i, o in enumerate(object_id) if o == oid]
+                out[idx] = sdf_lookup(self.sdf(oid, verts.dtype), local[idx])
+            return out
+        b, v = region.nonzero(as_tuple=True)
+        pose = object_pose[b]
+        local = ((verts[b, v] - pose[:, :3, 3])[:, None, :] @ pose[:, :3, :3])[:, 0]  # (N, 3) model frame
+        values = torch.empty(len(b), dtype=verts.dtype, device=verts.device)
+        names = [object_id[i] for i in b.tolist()]
+        for oid in sorted(set(names)):
+            sel = torch.tensor([n == oid for n in names], device=verts.device)
+            values[sel] = sdf_lookup(self.sdf(oid, verts.dtype), local[sel][None])[0]
+        out = torch.full(verts.shape[:2], float("inf"), dtype=verts.dtype, device=verts.device)
+        return out.index_put((b, v), values)
 
     def decode_verts(self, uv: torch.Tensor, K: torch.Tensor, root: torch.Tensor) -> torch.Tensor:
         from uvmodel.uv.camera import uvd_to_xyz
@@ -185,8 +201,9 @@ class VAETask:
         parts = {"uv": losses.uv_loss(out.uv, batch["P"], M), "grad": losses.gradient_loss(out.uv, batch["P"], M),
                  "verts": losses.vertex_loss(V_hat, batch["verts"]), "kl": losses.kl_loss(out.mu, out.logvar)}
         if self.config.conditioned:
-            values = self.object_sdf_values(V_hat, batch["object_pose"], list(batch["object_id"]))
-            parts["pene"] = losses.penetration_loss(values, batch["region"] if self.pene_region == "contact" else None)
+            region = batch["region"] if self.pene_region == "contact" else None
+            values = self.object_sdf_values(V_hat, batch["object_pose"], list(batch["object_id"]), region)
+            parts["pene"] = losses.penetration_loss(values, region)
         total = sum(getattr(w, k) * v for k, v in parts.items())
         return total, {k: float(v.detach()) for k, v in parts.items()}
 
