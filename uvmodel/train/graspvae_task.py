@@ -180,11 +180,13 @@ class VAETask:
         b, v = region.nonzero(as_tuple=True)
         pose = object_pose[b]
         local = ((verts[b, v] - pose[:, :3, 3])[:, None, :] @ pose[:, :3, :3])[:, 0]  # (N, 3) model frame
+        names = sorted(set(object_id))
+        code = torch.tensor([names.index(o) for o in object_id], device=verts.device)[b]  # object of each point
         values = torch.empty(len(b), dtype=verts.dtype, device=verts.device)
-        names = [object_id[i] for i in b.tolist()]
-        for oid in sorted(set(names)):
-            sel = torch.tensor([n == oid for n in names], device=verts.device)
-            values[sel] = sdf_lookup(self.sdf(oid, verts.dtype), local[sel][None])[0]
+        for k, oid in enumerate(names):
+            sel = (code == k).nonzero(as_tuple=True)[0]
+            if len(sel):
+                values = values.index_put((sel,), sdf_lookup(self.sdf(oid, verts.dtype), local[sel][None])[0])
         out = torch.full(verts.shape[:2], float("inf"), dtype=verts.dtype, device=verts.device)
         return out.index_put((b, v), values)
 
