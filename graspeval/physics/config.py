@@ -7,6 +7,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from graspeval.physics.mujoco_config import MujocoConfig
+
 __all__ = [
     "SimConfig",
     "SimResult",
@@ -64,15 +66,11 @@ class SimConfig:
     object_restitution: float = 0.5  # dimensionless (pybullet only; MuJoCo has no restitution model)
     hand_geometry: str = "concave"  # "concave": one triangle mesh (protocol); "convex": one hull per hand part
     launch_bound: float = 1.0  # metres: a larger displacement in n_steps means the solver blew up
-    mujoco_solref: tuple[float, float] = (0.02, 1.0)  # MuJoCo contact time constant (s), damping ratio
-    mujoco_solimp: tuple[float, float, float] = (0.9, 0.95, 0.001)  # MuJoCo impedance dmin, dmax, width (m)
-    mujoco_cone: str = "pyramidal"  # MuJoCo friction cone; "elliptic" is exact but slower (see mujoco_sd)
+    mujoco: MujocoConfig = MujocoConfig()  # the cross-check's contact model, calibrated (physics/mujoco_config.py)
 
     def __post_init__(self) -> None:
         if self.hand_geometry not in HAND_GEOMETRIES:
             raise ValueError(f"hand_geometry: expected one of {HAND_GEOMETRIES}, got {self.hand_geometry!r}")
-        if self.mujoco_cone not in ("pyramidal", "elliptic"):
-            raise ValueError(f"mujoco_cone: expected 'pyramidal' or 'elliptic', got {self.mujoco_cone!r}")
         axis = np.asarray(self.gravity_axis, dtype=float)
         if axis.shape != (3,) or not np.isfinite(axis).all() or np.linalg.norm(axis) == 0:
             raise ValueError(f"gravity_axis: expected a non-zero finite 3-vector, got {self.gravity_axis!r}")
@@ -87,7 +85,7 @@ class SimConfig:
 
     def to_dict(self) -> dict:
         """The options as a JSON-ready dict with stable key names."""
-        return dataclasses.asdict(self)
+        return {**dataclasses.asdict(self), "mujoco": self.mujoco.to_dict()}
 
 
 @dataclass(frozen=True)

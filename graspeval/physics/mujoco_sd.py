@@ -22,7 +22,7 @@ from graspeval.physics.config import (
 from graspeval.physics.decompose import ConvexPart
 from graspeval.physics.hand_parts import hand_convex_parts
 
-__all__ = ["build_mjcf", "simulate_mujoco"]
+__all__ = ["build_mjcf", "compile_scene", "configure_model", "simulate_mujoco", "step_model"]
 
 _TORSIONAL_FRICTION = 0.005  # MuJoCo defaults for the second and third friction coefficients
 _ROLLING_FRICTION = 0.0001
@@ -32,32 +32,39 @@ def _floats(values) -> str:
     return " ".join(repr(float(x)) for x in np.asarray(values, dtype=np.float64).reshape(-1))
 
 
+def _geom(mesh: str, friction: float, config: SimConfig) -> str:
+    mj = config.mujoco
+    return (f'<geom type="mesh" mesh="{mesh}" friction="{friction!r} {_TORSIONAL_FRICTION} {_ROLLING_FRICTION}" '
+            f'margin="{mj.margin_m!r}" solref="{_floats(mj.solref)}" solimp="{_floats(mj.solimp)}"/>')
+
+
 def build_mjcf(hand_parts: list[ConvexPart], object_parts: list[ConvexPart], object_com: np.ndarray,
                object_pose: np.ndarray, config: SimConfig = SimConfig()) -> str:
     """MJCF of one sample: static hand hulls in the world, the object a free body at its COM.
 
     hand_parts: convex parts, metres, camera frame. object_parts: model frame. object_com: (3,) model
     frame. object_pose: (4, 4) model -> camera. Mesh vertices are inline, no files are written.
+    Contact parameters and the MuJoCo time step (``time_step / substeps``) come from ``config.mujoco``.
     """
     from scipy.spatial.transform import Rotation
 
+    mj = config.mujoco
     com_cam = object_pose[:3, :3] @ object_com + object_pose[:3, 3]
     x, y, z, w = Rotation.from_matrix(object_pose[:3, :3]).as_quat()
-    contact = (f'solref="{_floats(config.mujoco_solref)}" solimp="{_floats(config.mujoco_solimp)}"')
+    hand_friction = config.hand_friction if mj.friction is None else mj.friction
+    object_friction = config.object_friction if mj.friction is None else mj.friction
     assets, hand_geoms, object_geoms = [], [], []
     for i, part in enumerate(hand_parts):
         assets.append(f'<mesh name="h{i}" vertex="{_floats(part.vertices)}"/>')
-        hand_geoms.append(f'<geom type="mesh" mesh="h{i}" friction="{config.hand_friction} '
-                          f'{_TORSIONAL_FRICTION} {_ROLLING_FRICTION}" {contact}/>')
+        hand_geoms.append(_geom(f"h{i}", hand_friction, config))
     for i, part in enumerate(object_parts):
         assets.append(f'<mesh name="o{i}" vertex="{_floats(np.asarray(part.vertices) - object_com)}"/>')
-        object_geoms.append(f'<geom type="mesh" mesh="o{i}" friction="{config.object_friction} '
-                            f'{_TORSIONAL_FRICTION} {_ROLLING_FRICTION}" {contact}/>')
+        object_geoms.append(_geom(f"o{i}", object_friction, config))
     inertia = box_inertia_diag(object_parts, object_com, config.object_mass)
     return "\n".join([
         '<mujoco model="sd">',
-        f'<option timestep="{config.time_step!r}" gravity="{_floats(config.gravity_vector)}" '
-        f'integrator="Euler" cone="{config.mujoco_cone}"/>',
+        f'<option timestep="{config.time_step / mj.substeps!r}" gravity="{_floats(config.gravity_vector)}" '
+        f'integrator="Euler" cone="{mj.cone}" impratio="{mj.impratio!r}"/>',
         "<asset>", *assets, "</asset>",
         "<worldbody>", *hand_geoms,
         f'<body name="object" pos="{_floats(com_cam)}" quat="{_floats([w, x, y, z])}">',
@@ -66,6 +73,63 @@ def build_mjcf(hand_parts: list[ConvexPart], object_parts: list[ConvexPart], obj
         *object_geoms,
         "</body>", "</worldbody>", "</mujoco>",
     ])
+
+
+def configure_model(model, config: SimConfig = SimConfig()) -> None:
+    """Set ``config``'s time step, gravity, friction and ``config.mujoco`` contact parameters on a compiled
+    ``build_mjcf`` model, in place: the same model as compiling ``build_mjcf(..., config)``.
+
+    A calibration compiles each scene once and re-parameterises it per candidate (geometry is untouched).
+    """
+    import mujoco
+
+    mj = config.mujoco
+    model.opt.timestep = config.time_step / mj.substeps
+    model.opt.gravity[:] = config.gravity_vector
+    model.opt.cone = {"pyramidal": mujoco.mjtCone.mjCONE_PYRAMIDAL, "elliptic": mujoco.mjtCone.mjCONE_ELLIPTIC}[mj.cone]
+    model.opt.impratio = mj.impratio
+    hand = model.geom_bodyid == 0  # hand hulls are world geoms, the object's belong to its body
+    model.geom_friction[:, 0] = np.where(hand, config.hand_friction if mj.friction is None else mj.friction,
+                                         config.object_friction if mj.friction is None else mj.friction)
+    model.geom_margin[:] = mj.margin_m
+    model.geom_solref[:] = mj.solref
+    model.geom_solimp[:, :3] = mj.solimp
+
+
+def step_model(model, config: SimConfig = SimConfig()) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Step a compiled scene for the protocol's simulated time: (com_start, com_end, quat_xyzw), metres.
+
+    Raises NonFiniteStateError on MuJoCo's bad-acceleration warning (after which it would silently reset).
+    """
+    import mujoco
+
+    data = mujoco.MjData(model)
+    com_start = data.qpos[:3].copy()
+    for _ in range(config.n_steps * config.mujoco.substeps):
+        mujoco.mj_step(model, data)
+    bad = data.warning[mujoco.mjtWarning.mjWARN_BADQACC].number
+    if bad or not np.isfinite(data.qpos).all():
+        raise NonFiniteStateError(ERR_NON_FINITE.format(what="mujoco reported a bad acceleration"))
+    w, x, y, z = data.qpos[3:7]
+    return com_start, data.qpos[:3].copy(), np.array([x, y, z, w])
+
+
+def compile_scene(hand_verts: np.ndarray, hand_faces: np.ndarray, object_parts: list[ConvexPart],
+                  object_pose: np.ndarray, config: SimConfig = SimConfig(), *, object_com: np.ndarray | None = None,
+                  hand_labels: np.ndarray | None = None):
+    """The compiled ``mujoco.MjModel`` of one sample (arguments as ``simulate_mujoco``); MeshRejectedError when
+    MuJoCo refuses a mesh or the hand has no solid part."""
+    import mujoco
+
+    verts, faces, pose = check_sim_inputs(hand_verts, hand_faces, object_parts, object_pose)
+    com = object_com_model(object_parts, object_com)
+    hand = hand_convex_parts(verts, faces, labels=hand_labels)
+    if not hand:
+        raise MeshRejectedError(ERR_MESH.format(engine="mujoco", what="hand has no solid convex part"))
+    try:
+        return mujoco.MjModel.from_xml_string(build_mjcf(hand, object_parts, com, pose, config))
+    except ValueError as exc:
+        raise MeshRejectedError(ERR_MESH.format(engine="mujoco", what=str(exc).strip())) from exc
 
 
 def simulate_mujoco(hand_verts: np.ndarray, hand_faces: np.ndarray, object_parts: list[ConvexPart],
@@ -80,38 +144,18 @@ def simulate_mujoco(hand_verts: np.ndarray, hand_faces: np.ndarray, object_parts
     silently reset the state), LaunchedAwayError, MeshRejectedError.
 
     MuJoCo collides the convex hull of every mesh geom, so the hand always enters as one hull per hand
-    part (``hand_parts``). Contacts are MuJoCo's soft constraints with ``SimConfig.mujoco_solref`` and
-    ``mujoco_solimp`` (defaults (0.02 s, 1.0) and (0.9, 0.95, 0.001 m), MuJoCo's own); MuJoCo has no
-    restitution coefficient, so the object's 0.5 has no counterpart. Friction is per geom (sliding,
-    torsional, rolling) and MuJoCo combines a pair by the maximum; both sides get the protocol's 3.
-    The integrator is semi-implicit Euler, no damping, so free fall is exactly g dt^2 n (n + 1) / 2.
-
-    Friction cone: MuJoCo's default pyramidal cone (``SimConfig.mujoco_cone``). With it, an object jammed
-    between static geoms gets a squeeze force that grows like 1/mu^2, so at a small friction coefficient
-    it is held where it should slide; at the protocol's mu = 3 both cones hold a pinched box. Use
-    "elliptic" for low-friction studies.
+    part (``hand_parts``). Contacts are MuJoCo's soft constraints with the calibrated ``SimConfig.mujoco``
+    (``MujocoConfig``: elliptic cone, a contact margin standing in for Bullet's 1 mm hull margins, softer
+    impedance than MuJoCo's default; reports/benchmarks.md, "MuJoCo cross-check calibration", has the
+    search and the agreement it reaches). MuJoCo has no restitution, and the protocol needs none: Bullet
+    multiplies the two restitutions (0.5 x 0 = 0). Friction is per geom (sliding, torsional, rolling) and
+    MuJoCo combines a pair by the maximum, so both sides get the protocol's 3 (Bullet's product, 9, made
+    MuJoCo's pyramidal cone slip and agreed worse with every cone). The integrator is semi-implicit Euler, no damping,
+    so free fall is exactly g dt^2 n (n + 1) / 2 with one substep.
     """
-    import mujoco
-
     start = time.perf_counter()
-    verts, faces, pose = check_sim_inputs(hand_verts, hand_faces, object_parts, object_pose)
-    com = object_com_model(object_parts, object_com)
-    hand = hand_convex_parts(verts, faces, labels=hand_labels)
-    if not hand:
-        raise MeshRejectedError(ERR_MESH.format(engine="mujoco", what="hand has no solid convex part"))
-    xml = build_mjcf(hand, object_parts, com, pose, config)
-    try:
-        model = mujoco.MjModel.from_xml_string(xml)
-    except ValueError as exc:
-        raise MeshRejectedError(ERR_MESH.format(engine="mujoco", what=str(exc).strip())) from exc
-    data = mujoco.MjData(model)
-    com_start = data.qpos[:3].copy()
-    for _ in range(config.n_steps):
-        mujoco.mj_step(model, data)
-    bad = data.warning[mujoco.mjtWarning.mjWARN_BADQACC].number
-    if bad or not np.isfinite(data.qpos).all():
-        raise NonFiniteStateError(ERR_NON_FINITE.format(what="mujoco reported a bad acceleration"))
-    w, x, y, z = data.qpos[3:7]
+    model = compile_scene(hand_verts, hand_faces, object_parts, object_pose, config, object_com=object_com,
+                          hand_labels=hand_labels)
+    com_start, com_end, quat = step_model(model, config)
     conf = dataclasses.replace(config, hand_geometry="convex")
-    return make_result("mujoco", conf, com_start, data.qpos[:3].copy(), np.array([x, y, z, w]),
-                   time.perf_counter() - start)
+    return make_result("mujoco", conf, com_start, com_end, quat, time.perf_counter() - start)

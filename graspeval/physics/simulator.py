@@ -11,6 +11,7 @@ import numpy as np
 
 from graspeval.physics.config import SimConfig
 from graspeval.physics.jitter import JITTER_MAX_OFFSET_M, jitter_offsets, sample_jitter, translate_scene
+from graspeval.physics.mujoco_config import MUJOCO_CALIBRATION
 
 __all__ = [
     "ENGINES",
@@ -115,7 +116,8 @@ class SDSimulator:
                                "hand_parts": "dominant skinning weight" if self.hand_labels is not None
                                else "surface clusters (custom hand without weights)"}
         doc["gravity_axis"] = list(doc["gravity_axis"])
-        doc["mujoco_solref"], doc["mujoco_solimp"] = list(doc["mujoco_solref"]), list(doc["mujoco_solimp"])
+        if "mujoco" in self.engines:
+            doc["mujoco_calibration"] = MUJOCO_CALIBRATION.where
         doc["mode"] = SCREENING_NOTE if self.screening else "protocol"
         if self.jitter:  # only then, so that runs without jitter keep their protocol record
             doc["jitter"] = {"k": self.jitter, "max_offset_m": self.jitter_max_offset_m, "seed": self.seed,

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
 
+from graspeval.physics.mujoco_config import MUJOCO_CALIBRATION, MujocoCalibration
 from graspeval.report.markdown import Block, Callout, Figure, Gallery, Heading, Paragraph, Table, fmt_value
 from graspeval.report.rundir import RunData
 
@@ -14,6 +15,9 @@ __all__ = [
     "BENCHMARKS_PATH",
     "STUDY_SCRIPT",
     "STUDY_SECTION",
+    "calibrated_agreement",
+    "calibration_sentence",
+    "calibration_status",
     "DisagreeingSample",
     "ScreeningStudy",
     "crosscheck_blocks",
@@ -143,7 +147,44 @@ def _pairs(doc: Mapping[str, Any], screening: bool) -> list[tuple[str, Mapping[s
     return [(n, doc["pairs"][n]) for n in names if n in doc.get("pairs", {})]
 
 
-def _stats_table(doc: Mapping[str, Any], screening: bool) -> Table:
+def calibration_status(run: RunData, calibration: MujocoCalibration = MUJOCO_CALIBRATION
+                       ) -> tuple[MujocoCalibration | None, str]:
+    """(calibration, "") when the run simulated MuJoCo with the calibrated parameters, else (None, why not)."""
+    simulation = (run.metrics.get("protocol") or {}).get("simulation") or {}
+    recorded = simulation.get("mujoco")
+    if recorded is None:
+        return None, "this run does not record its MuJoCo parameters (it predates the calibration)"
+    if not calibration.applies_to(recorded):
+        return None, "this run's MuJoCo parameters are not the calibrated ones, so no measured agreement applies"
+    return calibration, ""
+
+
+def calibrated_agreement(run: RunData, pair: str, calibration: MujocoCalibration = MUJOCO_CALIBRATION) -> str:
+    """The calibration's held-out agreement for one cross-check pair (``PAIRS`` name), as a table cell."""
+    cal, _ = calibration_status(run, calibration)
+    if cal is None:
+        return "not measured"
+    if pair == "geometry":
+        return f"{cal.geometry_agreement:.3f}"
+    if pair == "engine" or is_screening(run):  # in a screening run sd_cm is the convex hand already
+        return f"{cal.engine_agreement:.3f} (r {cal.engine_pearson_r:.3f})"
+    return f"{cal.protocol_agreement:.3f} (r {cal.protocol_pearson_r:.3f})"
+
+
+def calibration_sentence(run: RunData, calibration: MujocoCalibration = MUJOCO_CALIBRATION) -> str:
+    """What MuJoCo's agreement with pybullet was measured to be, for the report, or why it does not apply."""
+    cal, why = calibration_status(run, calibration)
+    if cal is None:
+        return f"Measured agreement of the engines: none applies ({why})."
+    return (f"MuJoCo's contact parameters were calibrated against pybullet ({cal.where}); on {cal.n_heldout} "
+            f"held-out synthetic grasps the two engines agree on stable vs unstable for {cal.engine_agreement:.3f} "
+            f"of the samples on the same convex hand (Pearson r {cal.engine_pearson_r:.3f}), and MuJoCo agrees "
+            f"with the pybullet protocol for {cal.protocol_agreement:.3f} (r {cal.protocol_pearson_r:.3f}); "
+            f"the convex hand itself agrees with the protocol's concave hand for {cal.geometry_agreement:.3f} in "
+            "pybullet, which bounds the latter.")
+
+
+def _stats_table(doc: Mapping[str, Any], screening: bool, run: RunData) -> Table:
     labels, threshold = _labels(screening), float(doc["stable_threshold_cm"])
     rows = []
     for name, p in _pairs(doc, screening):
@@ -151,12 +192,14 @@ def _stats_table(doc: Mapping[str, Any], screening: bool) -> Table:
         rate = "-" if p["agreement_rate"] is None else f"{p['agreement_rate']:.3f} ({n - wrong}/{n})"
         rows.append((f"{labels[p['reference']]} vs {labels[p['compared']]}", p["meaning"], str(n), rate,
                      fmt_value(p["pearson_r"], ".3f", "undefined"), fmt_value(p["mean_abs_diff_cm"]),
-                     fmt_value(p["max_abs_diff_cm"]), str(wrong)))
+                     fmt_value(p["max_abs_diff_cm"]), str(wrong), calibrated_agreement(run, name)))
     header = ("pair", "what it isolates", "samples", f"agreement at {threshold:g} cm", "Pearson r",
-              "mean |diff| cm", "max |diff| cm", "disagreements")
+              "mean |diff| cm", "max |diff| cm", "disagreements", "measured agreement (held-out calibration)")
     caption = (f"Agreement: both SDs on the same side of {threshold:g} cm (stable below). Pearson r is "
                "undefined with fewer than 2 samples or a constant column. Samples where an engine failed are "
-               "left out of its pairs.")
+               "left out of its pairs. Measured agreement: the same pair on the held-out synthetic grasps of the "
+               f"MuJoCo calibration ({MUJOCO_CALIBRATION.where}; Pearson r in brackets); 'not measured' when this "
+               "run's MuJoCo parameters are not the calibrated ones.")
     return Table(header, tuple(rows), "crosscheck", caption)
 
 
@@ -234,5 +277,5 @@ def crosscheck_blocks(run: RunData, k: int = 8) -> list[Block]:
              if screening else
              "The same scene in MuJoCo, which collides convex geometry, so the hand enters as convex parts; "
              "pybullet on that same convex hand separates the geometry difference from the engine difference.")
-    return (head + [Paragraph(intro), _stats_table(doc, screening)] + _ids_lines(doc, screening)
+    return (head + [Paragraph(f"{intro} {calibration_sentence(run)}"), _stats_table(doc, screening, run)] + _ids_lines(doc, screening)
             + _scatter(run, float(doc["stable_threshold_cm"]), screening) + _pictures(run, k, screening))

@@ -8,7 +8,8 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from graspeval.report.crosscheck_section import BENCHMARKS_PATH, crosscheck_blocks, is_screening, screening_note
+from graspeval.report.crosscheck_section import (BENCHMARKS_PATH, calibrated_agreement, crosscheck_blocks, is_screening,
+                                                 screening_note)
 from graspeval.report.jitter_section import jitter_blocks
 from graspeval.report.markdown import Block, Bullets, Figure, Gallery, Heading, Paragraph, Table, fmt_value
 from graspeval.report.presets import PRESETS, resolve_preset
@@ -51,6 +52,9 @@ def _cell(key: str, run: RunData) -> str:
         return _why_missing(key, run)
     if key == "sd_cm" and run.metrics.get("sd_std_cm") is not None:
         return f"{value:{spec.fmt}} ± {run.metrics['sd_std_cm']:{spec.fmt}}"
+    if key in ("sd_mujoco_cm", "sd_engine_agreement"):  # beside every cross-check number, what was measured
+        return (f"{fmt_value(value, spec.fmt)} (MuJoCo vs pybullet protocol on held-out calibration grasps: "
+                f"{calibrated_agreement(run, 'protocol_vs_mujoco')})")
     return fmt_value(value, spec.fmt)
 
 

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from graspeval.physics.config import MeshRejectedError, NonFiniteStateError, SimConfig, free_fall_distance
+from graspeval.physics.mujoco_config import MujocoConfig
 from graspeval.physics.mujoco_sd import build_mjcf, simulate_mujoco
 from test_pybullet_sd import box_parts, far_hand, plate_below, two_plates
 
@@ -30,13 +31,13 @@ def test_box_resting_on_plate_stays():
 @pytest.mark.parametrize("cone", ["pyramidal", "elliptic"])
 def test_box_pinched_between_plates_stays(cone):
     hv, hf, labels = two_plates()
-    config = SimConfig(mujoco_cone=cone)
+    config = SimConfig(mujoco=MujocoConfig(cone=cone))
     assert simulate_mujoco(hv, hf, box_parts(), np.eye(4), config, hand_labels=labels).sd_m < 0.005
 
 
 def test_with_elliptic_cone_and_no_friction_the_pinched_box_slides():
     hv, hf, labels = two_plates()
-    config = SimConfig(hand_friction=0.0, object_friction=0.0, mujoco_cone="elliptic")
+    config = SimConfig(hand_friction=0.0, object_friction=0.0, mujoco=MujocoConfig(cone="elliptic"))
     assert simulate_mujoco(hv, hf, box_parts(), np.eye(4), config, hand_labels=labels).sd_m > 0.05
 
 
@@ -63,7 +64,8 @@ def test_mjcf_has_unit_mass_at_the_com_and_protocol_friction():
     np.testing.assert_allclose(model.body_pos[body.id], pose[:3, 3] + com)
     assert np.all(model.geom_friction[:, 0] == 3.0)
     assert model.opt.timestep == pytest.approx(1 / 240)
-    assert model.opt.cone == mujoco.mjtCone.mjCONE_PYRAMIDAL
+    cone = {"pyramidal": mujoco.mjtCone.mjCONE_PYRAMIDAL, "elliptic": mujoco.mjtCone.mjCONE_ELLIPTIC}
+    assert model.opt.cone == cone[MujocoConfig().cone]
     np.testing.assert_allclose(model.opt.gravity, [0.0, 9.8, 0.0])
 
 

@@ -14,7 +14,9 @@ from test_report import FACE_X, _images, _scene, _write
 
 from graspeval.evaluate import EvaluateConfig, evaluate
 from graspeval.physics.crosscheck import pearson
-from graspeval.report.crosscheck_section import (BENCHMARKS_PATH, STUDY_SCRIPT, STUDY_SECTION, crosscheck_blocks,
+from graspeval.physics.mujoco_config import MUJOCO_CALIBRATION, MujocoConfig
+from graspeval.report.crosscheck_section import (BENCHMARKS_PATH, STUDY_SCRIPT, STUDY_SECTION, calibrated_agreement,
+                                                 calibration_sentence, calibration_status, crosscheck_blocks,
                                                  disagreeing_samples, read_screening_study, screening_note)
 from graspeval.report.markdown import Callout, Paragraph, Table
 from graspeval.report.run_report import write_report
@@ -29,9 +31,11 @@ NUMBER = re.compile(r"\d+(?:\.\d+)?")
 class CrosscheckSimulator:
     """Stand-in for the SD hook with all three SDs: s1 and s2 disagree (protocol vs MuJoCo), s0 and s3 agree."""
 
-    def __init__(self, mode: str = "protocol"):
+    def __init__(self, mode: str = "protocol", mujoco: dict | None = None):
         self.protocol = {"simulator": "fake-for-tests", "engines": ["pybullet", "mujoco"], "mode": mode,
                          "stable_threshold_cm": 2.0}
+        if mujoco is not None:
+            self.protocol["mujoco"] = mujoco
         self.mode = mode
 
     def __call__(self, hand_verts, hand_faces, model, pose):
@@ -69,6 +73,8 @@ def runs(tmp_path_factory):
     pred = _write(root / "pred.npz", verts, poses)
     evaluate(pred, root / "protocol", None, EvaluateConfig(progress=False), simulator=CrosscheckSimulator())
     evaluate(pred, root / "convex", None, EvaluateConfig(progress=False), simulator=CrosscheckSimulator(SCREENING))
+    evaluate(pred, root / "calibrated", None, EvaluateConfig(progress=False),
+             simulator=CrosscheckSimulator(mujoco=MujocoConfig().to_dict()))
     return root
 
 
@@ -89,7 +95,7 @@ def test_section_has_the_statistics_of_each_pair(runs):
         cells = re.findall(r"<td[^>]*>(.*?)</td>", row)
         diff = np.abs(sd[:, cmp_] - sd[:, ref])
         assert cells[2:] == ["4", f"{(4 - wrong) / 4:.3f} ({4 - wrong}/4)", f"{pearson(sd[:, ref], sd[:, cmp_]):.3f}",
-                             f"{diff.mean():.2f}", f"{diff.max():.2f}", str(wrong)]
+                             f"{diff.mean():.2f}", f"{diff.max():.2f}", str(wrong), "not measured"]
     assert "pybullet protocol vs MuJoCo convex hand" in rows[2] and "s1, s2" in section
 
 
@@ -174,3 +180,34 @@ def test_convex_run_report_opens_with_the_note(runs, tmp_path):
     assert "Disagreeing samples: pybullet convex hand (screening) vs MuJoCo convex hand: s1." in section
     blocks = crosscheck_blocks(load_run(out))
     assert any(isinstance(b, Paragraph) and "says nothing about agreement with the protocol" in b.text for b in blocks)
+
+
+def _cross_cells(html: str) -> list[list[str]]:
+    section = _section(html)
+    table = section[section.index('id="crosscheck"'):section.index("</table>")]
+    return [re.findall(r"<td[^>]*>(.*?)</td>", row) for row in re.findall(r"<tr>(.*?)</tr>", table)[1:]]
+
+
+def test_calibrated_run_states_the_measured_agreement_beside_every_crosscheck_number(runs):
+    cal = MUJOCO_CALIBRATION
+    html = (runs / "calibrated" / "report.html").read_text()
+    rows = _cross_cells(html)
+    assert [r[-1] for r in rows] == [f"{cal.geometry_agreement:.3f}",
+                                     f"{cal.engine_agreement:.3f} (r {cal.engine_pearson_r:.3f})",
+                                     f"{cal.protocol_agreement:.3f} (r {cal.protocol_pearson_r:.3f})"]
+    assert calibration_sentence(load_run(runs / "calibrated")) in unescape(_section(html))
+    headline = unescape(html[html.index('id="headline"'):])
+    measured = f"on held-out calibration grasps: {cal.protocol_agreement:.3f} (r {cal.protocol_pearson_r:.3f})"
+    assert headline.count(measured) == 2  # SD (MuJoCo) and engine agreement, in the headline or all metrics
+
+
+def test_uncalibrated_or_old_runs_say_no_measured_agreement_applies(runs, tmp_path):
+    old = load_run(runs / "protocol")  # records no MuJoCo parameters
+    assert calibration_status(old)[0] is None and "predates" in calibration_status(old)[1]
+    assert "none applies" in calibration_sentence(old) and calibrated_agreement(old, "engine") == "not measured"
+    other = RunData(tmp_path, {"protocol": {"simulation": {"mujoco": MujocoConfig(margin_m=0.0).to_dict()}}}, ())
+    cal, why = calibration_status(other)
+    assert cal is None and "not the calibrated ones" in why
+    assert NUMBER.findall(calibration_sentence(other)) == []
+    same = RunData(tmp_path, {"protocol": {"simulation": {"mujoco": MujocoConfig().to_dict()}}}, ())
+    assert calibration_status(same)[0] is MUJOCO_CALIBRATION

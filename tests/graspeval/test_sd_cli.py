@@ -44,6 +44,7 @@ def test_sd_writes_both_engines_and_the_protocol(pred, tmp_path):
     assert set(SimConfig().to_dict()) <= set(sim) and sim["engines"] == ["pybullet", "mujoco"]
     assert sim["name"] == "obman" and sim["mode"] == "protocol" and sim["n_steps"] == 35
     assert sim["hand_parts"] == "dominant skinning weight"
+    assert sim["mujoco"] == SimConfig().mujoco.to_dict() and "mujoco_calibration" in sim
     cross = doc["sd_crosscheck"]
     assert cross["pairs"]["protocol_vs_mujoco"]["n"] == N
     assert cross["pairs"]["protocol_vs_mujoco"]["agreement_rate"] == doc["sd_engine_agreement"]

@@ -1,0 +1,406 @@
+"""Calibrate the MuJoCo cross-check against pybullet on synthetic grasps; report agreement on a held-out set.
+
+Usage: python scripts/mujoco_calibration.py --out DIR [--n 128] [--calib-seed 1] [--heldout-seed 2] [--no-demo]
+
+1. Synthesises two sets of grasps without the SD rejection rule (uvmodel.data.grasps, as
+   scripts/sd_convex_study.py does, gravity along each grasp's own direction): calibration and held-out.
+2. Simulates every sample with the production SD hook (``make_simulator``): the pybullet protocol
+   (concave hand), pybullet on the convex hand parts, MuJoCo with the current defaults. Cached in DIR.
+3. Compiles every calibration scene once in MuJoCo and searches MuJoCo's contact parameters
+   (``MujocoConfig``) coarse to fine: cone x friction x margin, then impedance and time constant around
+   the best, then a fine ring around that. The objective is the stable/unstable agreement (2 cm) with
+   pybullet on the *same* convex hand, ties broken by Pearson r; nothing from the held-out set is used.
+4. Reports both the previous defaults and the chosen set on calibration, held-out and (unless
+   ``--no-demo``) the demo ground truth; writes reports/mujoco_calibration.json (the record that
+   ``graspeval.physics.mujoco_config.MUJOCO_CALIBRATION`` must equal) and the section
+   "MuJoCo cross-check calibration" of reports/benchmarks.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "scripts"))
+sys.path.insert(0, str(ROOT / "tests" / "benchmarks"))
+
+# MuJoCo's own contact defaults with the pyramidal cone: the cross-check's parameters before this calibration
+PREVIOUS = dict(cone="pyramidal", impratio=1.0, margin_m=0.0, solref=(0.02, 1.0), solimp=(0.9, 0.95, 0.001))
+RECORD = ROOT / "reports" / "mujoco_calibration.json"
+PAIR_NAMES = {"engine": "same convex hand: pybullet vs MuJoCo", "protocol_vs_mujoco": "pybullet protocol vs MuJoCo",
+              "geometry": "pybullet protocol vs pybullet convex hand"}
+
+
+@dataclasses.dataclass
+class SampleSet:
+    """One set's scenes (compiled MuJoCo models) and its pybullet SDs, cm."""
+
+    name: str
+    ids: list[str]
+    sd_protocol: list[float | None]
+    sd_convex: list[float | None]
+    models: list  # mujoco.MjModel per sample (None: failed to compile)
+
+
+def _simulate_pybullet(pred: Path, cache: Path) -> dict:
+    """sd_cm / sd_convex_hand_cm per sample through the production SD hook; cached as JSON."""
+    if cache.is_file():
+        return json.loads(cache.read_text())
+    from graspeval.assets.hands import load_topology
+    from graspeval.assets.objects import ObjectLibrary
+    from graspeval.io.schema import read_hand_set
+    from graspeval.physics.simulator import make_simulator
+
+    hs = read_hand_set(pred)
+    faces, library = load_topology(hs.hand_model).faces, ObjectLibrary()
+    sim = make_simulator(hs.hand_model)
+    out = {"sample_id": [], "sd_cm": [], "sd_convex_hand_cm": [], "sim_error": []}
+    t0 = time.perf_counter()
+    for i, sid in enumerate(hs.sample_id):
+        row = sim(hs.hand_verts[i], faces, library.get(str(hs.object_id[i])), hs.object_pose[i])
+        for key in out:
+            out[key].append(str(sid) if key == "sample_id" else row[key])
+        if (i + 1) % 25 == 0:
+            print(f"  pybullet {pred.parent.name}: {i + 1}/{len(hs.sample_id)} ({time.perf_counter() - t0:.0f} s)", flush=True)
+    cache.write_text(json.dumps(out))
+    return out
+
+
+def load_set(name: str, pred: Path, out: Path) -> SampleSet:
+    """Simulate (or read back) the pybullet SDs of ``pred`` and compile its MuJoCo scenes once."""
+    from graspeval.assets.hands import load_topology
+    from graspeval.assets.objects import ObjectLibrary
+    from graspeval.io.schema import read_hand_set
+    from graspeval.physics.config import SimulationError
+    from graspeval.physics.mujoco_sd import compile_scene
+    from graspeval.physics.simulator import hand_labels_for
+
+    pb = _simulate_pybullet(pred, out / f"pybullet-{name}.json")
+    hs = read_hand_set(pred)
+    faces, library = load_topology(hs.hand_model).faces, ObjectLibrary()
+    labels = hand_labels_for(hs.hand_model)
+    models = []
+    for i in range(len(hs.sample_id)):
+        obj = library.get(str(hs.object_id[i]))
+        try:
+            models.append(compile_scene(hs.hand_verts[i], faces, obj.convex_parts(), hs.object_pose[i],
+                                        object_com=np.asarray(obj.vertices, np.float64).mean(axis=0),
+                                        hand_labels=labels))
+        except SimulationError:
+            models.append(None)
+    return SampleSet(name, pb["sample_id"], pb["sd_cm"], pb["sd_convex_hand_cm"], models)
+
+
+# Knobs outside MujocoConfig, tried one at a time (they did not help, so the cross-check does not expose them)
+def _no_multiccd(model):
+    import mujoco
+
+    model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_MULTICCD)
+
+
+def _bullet_damping(model):
+    model.dof_damping[:3] = 0.04  # Bullet's linear damping 0.04 1/s on a 1 kg body
+
+
+def _noslip(model):
+    model.opt.noslip_iterations = 10
+
+
+def _implicitfast(model):
+    import mujoco
+
+    model.opt.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+
+
+EXTRA = {"multiccd off": _no_multiccd, "linear damping 0.04 (Bullet's)": _bullet_damping,
+         "noslip 10 iterations": _noslip, "implicitfast integrator": _implicitfast}
+
+
+def mujoco_sds(samples: SampleSet, mj, extra=None) -> list[float | None]:
+    """SD in cm of every sample of the set under MuJoCo parameters ``mj`` (a MujocoConfig), plus an
+    optional ``extra(model)`` tweak outside MujocoConfig (EXTRA); every model is reset afterwards."""
+    import mujoco
+
+    from graspeval.physics.config import SimConfig, SimulationError
+    from graspeval.physics.mujoco_sd import configure_model, step_model
+
+    config = SimConfig(hand_geometry="convex", mujoco=mj)
+    out: list[float | None] = []
+    for model in samples.models:
+        if model is None:
+            out.append(None)
+            continue
+        configure_model(model, config)
+        if extra is not None:
+            flags, damping = model.opt.disableflags, model.dof_damping.copy()
+            noslip, integrator = model.opt.noslip_iterations, model.opt.integrator
+            extra(model)
+        try:
+            start, end, _ = step_model(model, config)
+            out.append(100.0 * float(np.linalg.norm(end - start)))
+        except SimulationError:
+            out.append(None)
+        finally:
+            if extra is not None:
+                model.opt.disableflags, model.dof_damping[:] = flags, damping
+                model.opt.noslip_iterations, model.opt.integrator = noslip, integrator
+    return out
+
+
+def pair_stats(samples: SampleSet, sd_mujoco: list[float | None]) -> dict:
+    """The cross-check's own pair statistics (graspeval.physics.crosscheck) of one set."""
+    from graspeval.physics.crosscheck import crosscheck_summary
+
+    rows = [{"sample_id": s, "sd_cm": a, "sd_convex_hand_cm": b, "sd_mujoco_cm": c}
+            for s, a, b, c in zip(samples.ids, samples.sd_protocol, samples.sd_convex, sd_mujoco)]
+    return crosscheck_summary(rows)["pairs"]
+
+
+def _score(pairs: dict) -> tuple[float, float]:
+    engine = pairs["engine"]
+    return engine["agreement_rate"], engine["pearson_r"] or -1.0
+
+
+def search(calib: SampleSet, log: Path) -> tuple[object, list[dict]]:
+    """Coarse-to-fine search on the calibration set; every evaluated candidate is appended to ``log``."""
+    from graspeval.physics.mujoco_config import MujocoConfig
+
+    tried: dict[str, dict] = {}
+    if log.is_file():
+        for line in log.read_text().splitlines():
+            row = json.loads(line)
+            tried[row["key"]] = row
+
+    def evaluate(candidates: list[MujocoConfig], stage: str) -> MujocoConfig:
+        for mj in candidates:
+            key = json.dumps(mj.to_dict(), sort_keys=True)
+            if key not in tried:
+                pairs = pair_stats(calib, mujoco_sds(calib, mj))
+                tried[key] = {"key": key, "stage": stage, "config": mj.to_dict(), "pairs": pairs}
+                with log.open("a") as f:
+                    f.write(json.dumps(tried[key]) + "\n")
+                e = pairs["engine"]
+                print(f"  [{stage}] {key}: engine {e['agreement_rate']:.3f} r {e['pearson_r']:.3f}, "
+                      f"protocol {pairs['protocol_vs_mujoco']['agreement_rate']:.3f}", flush=True)
+        best = max(candidates, key=lambda mj: _score(tried[json.dumps(mj.to_dict(), sort_keys=True)]["pairs"]))
+        print(f"  best after {stage}: {best}", flush=True)
+        return best
+
+    base = dict(PREVIOUS, solimp=(0.9, 0.95, 0.001))
+    coarse = [MujocoConfig(**{**base, "cone": cone, "friction": friction, "margin_m": margin})
+              for cone in ("pyramidal", "elliptic") for friction in (None, 9.0)
+              for margin in (0.0, 0.0005, 0.001, 0.0015, 0.002, 0.0025, 0.003)]
+    best = evaluate(coarse, "coarse: cone x friction (3: the protocol's per body, 9: Bullet's product) x margin")
+    contact = [dataclasses.replace(best, margin_m=margin, solimp=(dmin, dmin + 0.1 if dmin < 0.9 else 0.95, 0.001),
+                                   solref=(tc, 1.0))
+               for margin in sorted({0.00075, 0.001, 0.00125, 0.0015, best.margin_m})
+               for dmin in (0.9, 0.8, 0.7, 0.6, 0.5) for tc in (0.02, 0.03)]
+    best = evaluate(contact, "contact: margin x impedance x time constant")
+    d = best.solimp
+    fine = [dataclasses.replace(best, margin_m=round(best.margin_m + dm, 6), solimp=(d[0], d[1], width),
+                                solref=(tc, 1.0), impratio=imp)
+            for dm in (-0.0001, 0.0, 0.0001) for width in (0.001, 0.002) for tc in (0.015, best.solref[0])
+            for imp in (1.0, 3.0)]
+    fine.append(dataclasses.replace(best, substeps=4))
+    best = evaluate(fine, "fine: margin +-0.1 mm x impedance width x time constant x impratio, substeps")
+    return best, list(tried.values())
+
+
+def one_factor_variants(previous, best) -> list[tuple[str, object, object]]:
+    """(label, MujocoConfig, extra) pairs: each factor changed alone from the previous defaults, then each
+    calibrated choice undone alone."""
+    r = dataclasses.replace
+    out = [("previous defaults", previous, None)]
+    out += [(f"previous + {label}", mj, None) for label, mj in (
+        ("friction 9 (Bullet's product 3 x 3)", r(previous, friction=9.0)), ("elliptic cone", r(previous, cone="elliptic")),
+        ("margin 1 mm", r(previous, margin_m=0.001)), ("margin 2 mm (Bullet's 1 mm per hull)", r(previous, margin_m=0.002)),
+        ("stiffest contact (solref 2 dt = 0.0083 s)", r(previous, solref=(0.0083, 1.0))),
+        ("stiffer impedance (0.95, 0.99)", r(previous, solimp=(0.95, 0.99, 0.001))),
+        ("4 substeps", r(previous, substeps=4)))]
+    out += [(f"previous + {label}", previous, extra) for label, extra in EXTRA.items()]
+    out.append(("calibrated", best, None))
+    undo = [("cone", r(best, cone=previous.cone)), ("margin", r(best, margin_m=previous.margin_m)),
+            ("impedance", r(best, solimp=previous.solimp)), ("time constant", r(best, solref=previous.solref)),
+            ("friction 9 instead", r(best, friction=9.0))]
+    out += [(f"calibrated, {label} undone" if "instead" not in label else f"calibrated, {label}", mj, None)
+            for label, mj in undo if mj != best]
+    out += [(f"calibrated + {label}", best, extra) for label, extra in EXTRA.items()]
+    return out
+
+
+def pybullet_facts() -> dict[str, float]:
+    """Measured pybullet behaviour behind the MuJoCo choices: margin, friction and restitution rules (metres, ratios)."""
+    import pybullet as p
+
+    def box(half):
+        return [[x, y, z] for x in (-half[0], half[0]) for y in (-half[1], half[1]) for z in (-half[2], half[2])]
+
+    cid = p.connect(p.DIRECT)
+    try:
+        def world(gravity, plate_friction, plate_restitution):
+            p.resetSimulation(physicsClientId=cid)
+            p.setPhysicsEngineParameter(fixedTimeStep=1 / 240, numSolverIterations=150, physicsClientId=cid)
+            p.setGravity(*gravity, physicsClientId=cid)
+            plate = p.createMultiBody(0, p.createCollisionShape(p.GEOM_MESH, vertices=box((0.5, 0.5, 0.01)),
+                                                                physicsClientId=cid),
+                                      basePosition=[0, 0, -0.01], physicsClientId=cid)
+            p.changeDynamics(plate, -1, lateralFriction=plate_friction, restitution=plate_restitution, physicsClientId=cid)
+
+        def body(half, z, friction, restitution):
+            b = p.createMultiBody(1, p.createCollisionShape(p.GEOM_MESH, vertices=box(half), physicsClientId=cid),
+                                  basePosition=[0, 0, z], physicsClientId=cid)
+            p.changeDynamics(b, -1, lateralFriction=friction, restitution=restitution, physicsClientId=cid)
+            return b
+
+        def z_of(b, steps):
+            zs = []
+            for _ in range(steps):
+                p.stepSimulation(physicsClientId=cid)
+                zs.append(p.getBasePositionAndOrientation(b, physicsClientId=cid)[0][2])
+            return np.array(zs)
+
+        world((0, 0, -9.8), 3.0, 0.0)
+        rest_gap = float(z_of(body((0.02,) * 3, 0.03, 3.0, 0.0), 240)[-1] - 0.02)
+
+        def slides(f_plate, f_box, tan):  # a flat 10 x 10 x 0.5 cm box on a plate, gravity tilted to slope tan
+            a = np.arctan(tan)
+            world((9.8 * np.sin(a), 0, -9.8 * np.cos(a)), f_plate, 0.0)
+            b = body((0.05, 0.05, 0.0025), 0.0045, f_box, 0.0)
+            z_of(b, 240)
+            return abs(p.getBasePositionAndOrientation(b, physicsClientId=cid)[0][0]) > 0.01
+
+        def bounce(r_plate, r_box):  # drop a 4 cm box from 3 cm: height regained after the first impact
+            world((0, 0, -9.8), 3.0, r_plate)
+            zs = z_of(body((0.02,) * 3, 0.052, 3.0, r_box), 72)
+            i = int(np.argmin(zs[:40]))
+            return float(zs[i:].max() - zs[i])
+
+        return {"resting_gap_m": rest_gap,
+                "holds_tan_2_7_with_1_and_3": float(not slides(1.0, 3.0, 2.75)),
+                "slides_tan_3_7_with_1_and_3": float(slides(1.0, 3.0, 3.73)),
+                "holds_tan_8_1_with_3_and_3": float(not slides(3.0, 3.0, 8.14)),
+                "slides_tan_11_4_with_3_and_3": float(slides(3.0, 3.0, 11.43)),
+                "bounce_m_restitution_0_and_0_5": bounce(0.0, 0.5), "bounce_m_restitution_0_and_0": bounce(0.0, 0.0),
+                "bounce_m_restitution_0_5_and_0_5": bounce(0.5, 0.5)}
+    finally:
+        p.disconnect(physicsClientId=cid)
+
+
+def _row(set_name: str, label: str, pairs: dict) -> list[str]:
+    cells = [set_name, label]
+    for name in ("engine", "protocol_vs_mujoco"):
+        p = pairs[name]
+        cells += [f"{p['agreement_rate']:.3f} ({p['n'] - len(p['disagreeing_ids'])}/{p['n']})", f"{p['pearson_r']:.3f}",
+                  f"{p['mean_abs_diff_cm']:.2f}"]
+    cells.append(f"{pairs['geometry']['agreement_rate']:.3f}")
+    return cells
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=Path, required=True)
+    parser.add_argument("--n", type=int, default=128, help="grasps per set")
+    parser.add_argument("--calib-seed", type=int, default=1)
+    parser.add_argument("--heldout-seed", type=int, default=2)
+    parser.add_argument("--no-demo", action="store_true", help="leave out the demo ground truth")
+    args = parser.parse_args(argv)
+    from _report import machine_description, write_section
+    from sd_convex_study import OBJECTS, write_grasp_file
+
+    from graspeval.physics.mujoco_config import CALIBRATION_SECTION, MujocoCalibration, MujocoConfig
+
+    t0 = time.perf_counter()
+    sets: dict[str, SampleSet] = {}
+    for name, seed in (("calibration", args.calib_seed), ("held-out", args.heldout_seed)):
+        folder = args.out / name
+        folder.mkdir(parents=True, exist_ok=True)
+        pred = folder / "grasps.npz"
+        if not pred.is_file():
+            write_grasp_file(pred, args.n, seed)
+        sets[name] = load_set(name, pred, args.out)
+        print(f"{name}: {len(sets[name].ids)} samples ready ({time.perf_counter() - t0:.0f} s)", flush=True)
+    if not args.no_demo:
+        sets["demo ground truth"] = load_set("demo", ROOT / "assets" / "demo" / "gt.npz", args.out)
+    best, tried = search(sets["calibration"], args.out / "search.jsonl")
+    previous = MujocoConfig(**PREVIOUS)
+    table = {name: {label: pair_stats(s, mujoco_sds(s, mj)) for label, mj in (("previous", previous), ("calibrated", best))}
+             for name, s in sets.items()}
+    held = table["held-out"]["calibrated"]
+    record = MujocoCalibration(
+        n_heldout=held["engine"]["n"], engine_agreement=round(held["engine"]["agreement_rate"], 4),
+        engine_pearson_r=round(held["engine"]["pearson_r"], 4),
+        protocol_agreement=round(held["protocol_vs_mujoco"]["agreement_rate"], 4),
+        protocol_pearson_r=round(held["protocol_vs_mujoco"]["pearson_r"], 4),
+        geometry_agreement=round(held["geometry"]["agreement_rate"], 4), config=best)
+    ablation = []
+    for label, mj, extra in one_factor_variants(previous, best):
+        cells = {name: pair_stats(sets[name], mujoco_sds(sets[name], mj, extra)) for name in ("calibration", "held-out")}
+        ablation.append({"variant": label, "config": mj.to_dict(), **cells})
+        print(f"  one factor: {label}: engine {cells['calibration']['engine']['agreement_rate']:.3f} / "
+              f"{cells['held-out']['engine']['agreement_rate']:.3f}", flush=True)
+    facts = pybullet_facts()
+    RECORD.write_text(json.dumps({"calibrated": record.to_dict(), "table": table, "one_factor": ablation,
+                                  "pybullet_facts": facts, "n_candidates": len(tried), "command": _command(args)},
+                                 indent=1) + "\n")
+    if best != MujocoConfig():
+        print(f"NOTE: the chosen parameters differ from MujocoConfig()'s defaults; set them there: {best}")
+    wall = time.perf_counter() - t0
+    md = _markdown(args, sets, table, best, previous, len(tried), wall, OBJECTS) + _ablation_md(ablation, facts)
+    write_section(CALIBRATION_SECTION, f"Machine: {machine_description()}.\n\n{md}")
+    print(md)
+
+
+def _command(args) -> str:
+    return (f".venv/bin/python scripts/mujoco_calibration.py --out DIR --n {args.n} --calib-seed {args.calib_seed} "
+            f"--heldout-seed {args.heldout_seed}" + (" --no-demo" if args.no_demo else ""))
+
+
+def _markdown(args, sets, table, best, previous, n_tried, wall, objects) -> str:
+    header = ("| set | MuJoCo parameters | same convex hand: agreement (2 cm) | Pearson r | mean abs diff cm "
+              "| protocol vs MuJoCo: agreement | Pearson r | mean abs diff cm | protocol vs pybullet convex hand |\n"
+              "|---|---|---|---|---|---|---|---|---|\n")
+    rows = "".join("| " + " | ".join(_row(f"{name} ({len(sets[name].ids)})", label, table[name][label])) + " |\n"
+                   for name in table for label in ("previous", "calibrated"))
+    return (f"Calibration: {len(sets['calibration'].ids)} synthetic grasps (seed {args.calib_seed}); held-out: "
+            f"{len(sets['held-out'].ids)} (seed {args.heldout_seed}); objects {', '.join(objects)}; synthesised "
+            "without the SD rejection rule, gravity along each grasp's own direction. The search saw only the "
+            f"calibration set ({n_tried} candidates, coarse to fine, objective: agreement on the same convex hand, "
+            "then Pearson r).\n"
+            f"Command: `{_command(args)}` ({wall:.0f} s here; resumable, caches in DIR).\n\n"
+            f"previous: `{previous}`.\n\ncalibrated (the default, `graspeval.physics.mujoco_config.MujocoConfig`): "
+            f"`{best}`.\n\n" + header + rows)
+
+
+def _ablation_md(ablation: list[dict], facts: dict) -> str:
+    def cell(pairs: dict, name: str) -> str:
+        p = pairs[name]
+        return f"{p['agreement_rate']:.3f} (r {p['pearson_r']:.3f})"
+
+    rows = "".join(f"| {a['variant']} | {cell(a['calibration'], 'engine')} | {cell(a['held-out'], 'engine')} | "
+                   f"{cell(a['held-out'], 'protocol_vs_mujoco')} |\n" for a in ablation)
+    return ("\nOne factor at a time (agreement at 2 cm, Pearson r in brackets):\n\n"
+            "| MuJoCo variant | calibration: same convex hand | held-out: same convex hand | held-out: protocol vs MuJoCo |\n"
+            "|---|---|---|---|\n" + rows +
+            "\npybullet measured alone (`pybullet_facts` in the script): a 4 cm hull box rests "
+            f"{1000 * facts['resting_gap_m']:.2f} mm above a hull plate (Bullet's 1 mm convex margin on each shape; "
+            "MuJoCo's bare hulls touch at 0). Friction 1 on the plate and 3 on a flat box: it holds on a slope of "
+            f"tan 2.75 ({'yes' if facts['holds_tan_2_7_with_1_and_3'] else 'no'}) and slides at tan 3.73 "
+            f"({'yes' if facts['slides_tan_3_7_with_1_and_3'] else 'no'}); 3 and 3: holds at tan 8.14 "
+            f"({'yes' if facts['holds_tan_8_1_with_3_and_3'] else 'no'}), slides at tan 11.43 "
+            f"({'yes' if facts['slides_tan_11_4_with_3_and_3'] else 'no'}): Bullet multiplies the two frictions "
+            "(the protocol's pair has 9), MuJoCo takes the larger (3). Restitution: a box dropped 3 cm onto the "
+            f"plate regains {1000 * facts['bounce_m_restitution_0_and_0_5']:.2f} mm with restitutions 0 and 0.5, "
+            f"{1000 * facts['bounce_m_restitution_0_and_0']:.2f} mm with 0 and 0, "
+            f"{1000 * facts['bounce_m_restitution_0_5_and_0_5']:.2f} mm with 0.5 and 0.5: Bullet multiplies them too, "
+            "so the protocol's hand (0) times object (0.5) has none, and MuJoCo's lack of restitution changes nothing.\n")
+
+
+if __name__ == "__main__":
+    main()
