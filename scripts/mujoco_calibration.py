@@ -1,9 +1,11 @@
 """Calibrate the MuJoCo cross-check against pybullet on synthetic grasps; report agreement on a held-out set.
 
-Usage: python scripts/mujoco_calibration.py --out DIR [--n 128] [--calib-seed 1] [--heldout-seed 2] [--no-demo]
+Usage: python scripts/mujoco_calibration.py --out DIR [--n 128] [--calib-seed 1,4] [--heldout-seed 2] [--no-demo]
+       [--hand-parts 48,128]
 
-1. Synthesises two sets of grasps without the SD rejection rule (uvmodel.data.grasps, as
-   scripts/sd_convex_study.py does, gravity along each grasp's own direction): calibration and held-out.
+1. Synthesises grasps without the SD rejection rule (uvmodel.data.grasps, as scripts/sd_convex_study.py
+   does, gravity along each grasp's own direction), ``--n`` per seed: calibration (the union over
+   ``--calib-seed``) and held-out (``--heldout-seed``), disjoint seeds.
 2. Simulates every sample with the production SD hook (``make_simulator``): the pybullet protocol
    (concave hand), pybullet on the convex hand parts, MuJoCo with the current defaults. Cached in DIR.
 3. Compiles every calibration scene once in MuJoCo and searches MuJoCo's contact parameters
@@ -213,6 +215,37 @@ def search(calib: SampleSet, log: Path) -> tuple[object, list[dict]]:
     return best, list(tried.values())
 
 
+def hand_parts_study(pred: Path, protocol_sd: list, n_parts: list[int], out: Path) -> list[dict]:
+    """Geometry alone: pybullet protocol vs pybullet on a convex hand of ``n`` surface clusters per entry
+    (instead of one hull per skinning part); cached as JSON. What a finer convex hand could win."""
+    from graspeval.assets.hands import load_topology
+    from graspeval.assets.objects import ObjectLibrary
+    from graspeval.io.schema import read_hand_set
+    from graspeval.physics.config import SimConfig
+    from graspeval.physics.crosscheck import crosscheck_summary
+    from graspeval.physics.hand_parts import labels_from_surface_clusters
+    from graspeval.physics.simulator import SDSimulator
+
+    hs = read_hand_set(pred)
+    faces, library = load_topology(hs.hand_model).faces, ObjectLibrary()
+    rows = []
+    for n in n_parts:
+        cache = out / f"hand-parts-{n}.json"
+        if cache.is_file():
+            sds = json.loads(cache.read_text())
+        else:  # one topology: cluster the first pose's surface graph and keep those labels for every sample
+            labels = labels_from_surface_clusters(np.asarray(hs.hand_verts[0], np.float64), faces, n)
+            sim = SDSimulator(config=SimConfig(hand_geometry="convex"), engines=("pybullet",), hand_labels=labels)
+            sds = [sim(hs.hand_verts[i], faces, library.get(str(hs.object_id[i])), hs.object_pose[i])["sd_cm"]
+                   for i in range(len(hs.sample_id))]
+            cache.write_text(json.dumps(sds))
+        summary = crosscheck_summary([{"sample_id": str(s), "sd_cm": a, "sd_convex_hand_cm": b}
+                                      for s, a, b in zip(hs.sample_id, protocol_sd, sds)])
+        rows.append({"n_parts": n, **summary["pairs"]["geometry"]})
+        print(f"  hand parts {n}: protocol vs convex agreement {rows[-1]['agreement_rate']:.3f}", flush=True)
+    return rows
+
+
 def one_factor_variants(previous, best) -> list[tuple[str, object, object]]:
     """(label, MujocoConfig, extra) pairs: each factor changed alone from the previous defaults, then each
     calibrated choice undone alone."""
@@ -303,63 +336,100 @@ def _row(set_name: str, label: str, pairs: dict) -> list[str]:
     return cells
 
 
-def main(argv=None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", type=Path, required=True)
-    parser.add_argument("--n", type=int, default=128, help="grasps per set")
-    parser.add_argument("--calib-seed", type=int, default=1)
-    parser.add_argument("--heldout-seed", type=int, default=2)
-    parser.add_argument("--no-demo", action="store_true", help="leave out the demo ground truth")
-    args = parser.parse_args(argv)
-    from _report import machine_description, write_section
-    from sd_convex_study import OBJECTS, write_grasp_file
+def _seeds(text: str) -> list[int]:
+    return [int(x) for x in str(text).split(",") if x.strip()]
 
-    from graspeval.physics.mujoco_config import CALIBRATION_SECTION, MujocoCalibration, MujocoConfig
 
-    t0 = time.perf_counter()
-    sets: dict[str, SampleSet] = {}
-    for name, seed in (("calibration", args.calib_seed), ("held-out", args.heldout_seed)):
-        folder = args.out / name
-        folder.mkdir(parents=True, exist_ok=True)
-        pred = folder / "grasps.npz"
-        if not pred.is_file():
-            write_grasp_file(pred, args.n, seed)
-        sets[name] = load_set(name, pred, args.out)
-        print(f"{name}: {len(sets[name].ids)} samples ready ({time.perf_counter() - t0:.0f} s)", flush=True)
+def _concat(name: str, parts: list[SampleSet]) -> SampleSet:
+    return SampleSet(name, sum((p.ids for p in parts), []), sum((p.sd_protocol for p in parts), []),
+                     sum((p.sd_convex for p in parts), []), sum((p.models for p in parts), []))
+
+
+def load_sets(args) -> tuple[dict[str, SampleSet], Path]:
+    """calibration (the union over --calib-seed), held-out and demo sets; the first calibration file."""
+    from sd_convex_study import write_grasp_file
+
+    groups: dict[str, list[SampleSet]] = {"calibration": [], "held-out": []}
+    first = None
+    for name, seeds in (("calibration", _seeds(args.calib_seed)), ("held-out", _seeds(args.heldout_seed))):
+        for seed in seeds:
+            folder = args.out / f"{name}-{seed}"
+            folder.mkdir(parents=True, exist_ok=True)
+            pred = folder / "grasps.npz"
+            if not pred.is_file():
+                write_grasp_file(pred, args.n, seed)
+            part = load_set(folder.name, pred, args.out)
+            part.ids = [f"{seed}/{i}" for i in part.ids]  # seeds reuse ids
+            groups[name].append(part)
+            first = first or pred
+    sets = {name: _concat(name, parts) for name, parts in groups.items()}
     if not args.no_demo:
         sets["demo ground truth"] = load_set("demo", ROOT / "assets" / "demo" / "gt.npz", args.out)
-    best, tried = search(sets["calibration"], args.out / "search.jsonl")
-    previous = MujocoConfig(**PREVIOUS)
-    table = {name: {label: pair_stats(s, mujoco_sds(s, mj)) for label, mj in (("previous", previous), ("calibrated", best))}
-             for name, s in sets.items()}
+    return sets, first
+
+
+def _record(table: dict, best):
+    from graspeval.physics.mujoco_config import MujocoCalibration
+
     held = table["held-out"]["calibrated"]
-    record = MujocoCalibration(
+    return MujocoCalibration(
         n_heldout=held["engine"]["n"], engine_agreement=round(held["engine"]["agreement_rate"], 4),
         engine_pearson_r=round(held["engine"]["pearson_r"], 4),
         protocol_agreement=round(held["protocol_vs_mujoco"]["agreement_rate"], 4),
         protocol_pearson_r=round(held["protocol_vs_mujoco"]["pearson_r"], 4),
         geometry_agreement=round(held["geometry"]["agreement_rate"], 4), config=best)
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=Path, required=True)
+    parser.add_argument("--n", type=int, default=128, help="grasps per seed")
+    parser.add_argument("--calib-seed", default="1", help="seed(s) of the calibration grasps, e.g. 1,4 (their union)")
+    parser.add_argument("--heldout-seed", default="2", help="seed(s) of the held-out grasps")
+    parser.add_argument("--no-demo", action="store_true", help="leave out the demo ground truth")
+    parser.add_argument("--hand-parts", default="", help="e.g. 48,128: geometry study with that many surface "
+                        "clusters as the convex hand (first calibration seed, pybullet)")
+    args = parser.parse_args(argv)
+    from _report import machine_description, write_section
+    from sd_convex_study import OBJECTS
+
+    from graspeval.physics.mujoco_config import CALIBRATION_SECTION, MujocoConfig
+
+    t0 = time.perf_counter()
+    sets, first = load_sets(args)
+    log = args.out / f"search-n{args.n}-seed{args.calib_seed.replace(',', '+')}.jsonl"
+    best, tried = search(sets["calibration"], log)
+    previous = MujocoConfig(**PREVIOUS)
+    table = {name: {label: pair_stats(s, mujoco_sds(s, mj)) for label, mj in (("previous", previous), ("calibrated", best))}
+             for name, s in sets.items()}
     ablation = []
     for label, mj, extra in one_factor_variants(previous, best):
         cells = {name: pair_stats(sets[name], mujoco_sds(sets[name], mj, extra)) for name in ("calibration", "held-out")}
+        for pairs in cells.values():  # the ids are in the main table; here they would only bulk up the record
+            for p in pairs.values():
+                p.pop("disagreeing_ids")
         ablation.append({"variant": label, "config": mj.to_dict(), **cells})
         print(f"  one factor: {label}: engine {cells['calibration']['engine']['agreement_rate']:.3f} / "
               f"{cells['held-out']['engine']['agreement_rate']:.3f}", flush=True)
     facts = pybullet_facts()
-    RECORD.write_text(json.dumps({"calibrated": record.to_dict(), "table": table, "one_factor": ablation,
-                                  "pybullet_facts": facts, "n_candidates": len(tried), "command": _command(args)},
-                                 indent=1) + "\n")
+    n_first = len(json.loads((args.out / f"pybullet-{first.parent.name}.json").read_text())["sd_cm"])
+    parts = hand_parts_study(first, sets["calibration"].sd_protocol[:n_first], _seeds(args.hand_parts), args.out)
+    RECORD.write_text(json.dumps({"calibrated": _record(table, best).to_dict(), "table": table, "one_factor": ablation,
+                                  "pybullet_facts": facts, "hand_parts": parts, "n_candidates": len(tried),
+                                  "command": _command(args)}, indent=1) + "\n")
     if best != MujocoConfig():
         print(f"NOTE: the chosen parameters differ from MujocoConfig()'s defaults; set them there: {best}")
-    wall = time.perf_counter() - t0
-    md = _markdown(args, sets, table, best, previous, len(tried), wall, OBJECTS) + _ablation_md(ablation, facts)
+    md = (_markdown(args, sets, table, best, previous, len(tried), time.perf_counter() - t0, OBJECTS)
+          + _findings_md(table, ablation, parts) + _ablation_md(ablation, facts)
+          + _parts_md(parts, _first_geometry(args, first, sets)))
     write_section(CALIBRATION_SECTION, f"Machine: {machine_description()}.\n\n{md}")
     print(md)
 
 
 def _command(args) -> str:
     return (f".venv/bin/python scripts/mujoco_calibration.py --out DIR --n {args.n} --calib-seed {args.calib_seed} "
-            f"--heldout-seed {args.heldout_seed}" + (" --no-demo" if args.no_demo else ""))
+            f"--heldout-seed {args.heldout_seed}" + (" --no-demo" if args.no_demo else "")
+            + (f" --hand-parts {args.hand_parts}" if args.hand_parts else ""))
 
 
 def _markdown(args, sets, table, best, previous, n_tried, wall, objects) -> str:
@@ -368,14 +438,101 @@ def _markdown(args, sets, table, best, previous, n_tried, wall, objects) -> str:
               "|---|---|---|---|---|---|---|---|---|\n")
     rows = "".join("| " + " | ".join(_row(f"{name} ({len(sets[name].ids)})", label, table[name][label])) + " |\n"
                    for name in table for label in ("previous", "calibrated"))
-    return (f"Calibration: {len(sets['calibration'].ids)} synthetic grasps (seed {args.calib_seed}); held-out: "
+    return (f"Calibration: {len(sets['calibration'].ids)} synthetic grasps (seeds {args.calib_seed}); held-out: "
             f"{len(sets['held-out'].ids)} (seed {args.heldout_seed}); objects {', '.join(objects)}; synthesised "
             "without the SD rejection rule, gravity along each grasp's own direction. The search saw only the "
             f"calibration set ({n_tried} candidates, coarse to fine, objective: agreement on the same convex hand, "
             "then Pearson r).\n"
-            f"Command: `{_command(args)}` ({wall:.0f} s here; resumable, caches in DIR).\n\n"
+            f"Command: `{_command(args)}` ({wall:.0f} s for this run; resumable: DIR caches the grasps, the "
+            "pybullet runs (about 2 s per sample on these shared cores) and the search log).\n\n"
             f"previous: `{previous}`.\n\ncalibrated (the default, `graspeval.physics.mujoco_config.MujocoConfig`): "
             f"`{best}`.\n\n" + header + rows)
+
+
+def _mujoco_version() -> str:
+    import mujoco
+
+    return mujoco.__version__
+
+
+def _findings_md(table: dict, ablation: list[dict], parts: list[dict]) -> str:
+    """The conclusions, every figure taken from this run's results."""
+    held, cal = table["held-out"], table["calibration"]
+    one = {a["variant"]: a for a in ablation}
+
+    def agree(pairs, name="engine"):
+        return f"{pairs[name]['agreement_rate']:.3f}"
+
+    def held_one(label, name="engine"):
+        return agree(one[label]["held-out"], name) if label in one else "-"
+
+    lines = [
+        "\nFindings (held-out set unless said otherwise; same convex hand unless said otherwise):\n",
+        f"- Same convex hand: {agree(held['previous'])} -> {agree(held['calibrated'])} (Pearson r "
+        f"{held['previous']['engine']['pearson_r']:.3f} -> {held['calibrated']['engine']['pearson_r']:.3f}); "
+        f"calibration set {agree(cal['calibrated'])}. Goal 0.95: "
+        + ("reached." if held["calibrated"]["engine"]["agreement_rate"] >= 0.95 else
+           "not reached; the gap between calibration and held-out is what the search fits to its 128 grasps, "
+           "and one held-out grasp is 0.8 points."),
+        "- Margin: pybullet's hulls touch about 2 mm apart (facts below), MuJoCo's bare hulls at 0, so a finger a "
+        "millimetre off the object holds it only in pybullet. Margin alone: "
+        f"1 mm {held_one('previous + margin 1 mm')}, 2 mm {held_one('previous + margin 2 mm (Bullet' + chr(39) + 's 1 mm per hull)')}; "
+        f"undoing it in the calibrated set: {held_one('calibrated, margin undone')}. MuJoCo's soft contact sinks "
+        "into the margin under load, which is why the calibrated margin is below 2 mm.",
+        f"- Friction cone: elliptic alone {held_one('previous + elliptic cone')}; back to pyramidal in the calibrated "
+        f"set {held_one('calibrated, cone undone')}.",
+        "- Friction coefficient: Bullet multiplies the two bodies' values (3 x 3 = 9), MuJoCo takes the larger (3). "
+        f"Giving MuJoCo 9 does not help ({held_one('previous + friction 9 (Bullet' + chr(39) + 's product 3 x 3)')} "
+        "with the pyramidal cone, which then lets objects slip that pybullet holds; "
+        f"{held_one('calibrated, friction 9 instead')} with the calibrated set, against "
+        f"{agree(held['calibrated'])} with 3), so both sides keep the protocol's 3.",
+        "- Restitution: none to miss (Bullet multiplies 0.5 by the hand's 0).",
+        f"- Contact softness: stiffer contacts make MuJoCo hold what pybullet drops (solref 2 dt "
+        f"{held_one('previous + stiffest contact (solref 2 dt = 0.0083 s)')}, impedance 0.95/0.99 "
+        f"{held_one('previous + stiffer impedance (0.95, 0.99)')}); the calibrated impedance is softer than MuJoCo's "
+        f"default (undone: {held_one('calibrated, impedance undone')}; time constant undone: "
+        f"{held_one('calibrated, time constant undone')}, on calibration "
+        f"{agree(one['calibrated, time constant undone']['calibration']) if 'calibrated, time constant undone' in one else '-'}: "
+        "the search did not pick it, and choosing by the held-out set would void it as a test).",
+        f"- Time step and integrator do not matter: 4 substeps {held_one('previous + 4 substeps')}, implicitfast "
+        f"{held_one('previous + implicitfast integrator')}, Bullet's linear damping "
+        f"{held_one('previous + linear damping 0.04 (Bullet' + chr(39) + 's)')}, noslip "
+        f"{held_one('previous + noslip 10 iterations')} (previous {held_one('previous defaults')}). Several contact "
+        f"points per pair do: multiccd off {held_one('previous + multiccd off')} (on by default in MuJoCo "
+        f"{_mujoco_version()}).",
+        f"- Protocol vs MuJoCo: {agree(held['previous'], 'protocol_vs_mujoco')} -> "
+        f"{agree(held['calibrated'], 'protocol_vs_mujoco')}. Goal 0.90: not reached, and no engine parameter can "
+        "reach it: pybullet itself on the same convex hand agrees with its protocol (concave hand) for only "
+        f"{agree(held['calibrated'], 'geometry')}. The previous parameters scored higher against the protocol "
+        "because their errors (no margin: less support) happened to offset the convex hulls' extra support.",
+    ]
+    if "demo ground truth" in table:
+        demo = table["demo ground truth"]
+        lines.append(f"- Demo ground truth (almost every grasp stable): same convex hand {agree(demo['previous'])} -> "
+                     f"{agree(demo['calibrated'])}, protocol vs MuJoCo {agree(demo['previous'], 'protocol_vs_mujoco')} "
+                     f"-> {agree(demo['calibrated'], 'protocol_vs_mujoco')} (convex vs concave hand in pybullet "
+                     f"{agree(demo['calibrated'], 'geometry')}); Pearson r is low there because nearly every SD is small.")
+    if parts:
+        lines.append("- A finer convex hand narrows the geometry gap only a little (table at the end).")
+    return "\n".join(lines) + "\n"
+
+
+def _first_geometry(args, first: Path, sets: dict) -> dict:
+    """The geometry pair (16 skinning parts) on the first calibration seed, the set the hand-parts study uses."""
+    n = len(json.loads((args.out / f"pybullet-{first.parent.name}.json").read_text())["sd_cm"])
+    calib = sets["calibration"]
+    return pair_stats(SampleSet("first", calib.ids[:n], calib.sd_protocol[:n], calib.sd_convex[:n], calib.models[:n]),
+                      [None] * n)["geometry"]
+
+
+def _parts_md(parts: list[dict], base: dict) -> str:
+    if not parts:
+        return ""
+    rows = "".join(f"| {p['n_parts']} surface clusters | {p['agreement_rate']:.3f} | {p['pearson_r']:.3f} |\n" for p in parts)
+    return ("\nThe hand's representation alone (pybullet protocol vs pybullet convex hand, calibration set): no MuJoCo "
+            "parameter can remove this part of the protocol-vs-MuJoCo gap.\n\n"
+            "| convex hand | agreement (2 cm) | Pearson r |\n|---|---|---|\n"
+            f"| 16 skinning parts (the cross-check's) | {base['agreement_rate']:.3f} | {base['pearson_r']:.3f} |\n" + rows)
 
 
 def _ablation_md(ablation: list[dict], facts: dict) -> str:

@@ -33,10 +33,10 @@ class MujocoConfig:
     """
 
     cone: str = "elliptic"  # friction cone: "elliptic" (exact) or "pyramidal" (MuJoCo's default)
-    impratio: float = 1.0  # elliptic cone: ratio of frictional to normal constraint impedance
-    margin_m: float = 0.001  # metres: contact distance of each geom pair (MuJoCo takes the larger geom margin)
-    solref: tuple[float, float] = (0.02, 1.0)  # contact time constant (s), damping ratio
-    solimp: tuple[float, float, float] = (0.9, 0.95, 0.001)  # impedance dmin, dmax, width (m)
+    impratio: float = 3.0  # elliptic cone: ratio of frictional to normal constraint impedance
+    margin_m: float = 0.0009  # metres: contact distance of each geom pair (MuJoCo takes the larger geom margin)
+    solref: tuple[float, float] = (0.015, 1.0)  # contact time constant (s), damping ratio
+    solimp: tuple[float, float, float] = (0.6, 0.7, 0.002)  # impedance dmin, dmax, width (m)
     friction: float | None = None  # sliding friction of every geom; None: SimConfig's hand/object friction
     substeps: int = 1  # MuJoCo steps per protocol time step (same simulated time)
 
@@ -92,5 +92,5 @@ class MujocoCalibration:
 
 # Written from the output of CALIBRATION_COMMAND; tests check it equals reports/mujoco_calibration.json.
 MUJOCO_CALIBRATION = MujocoCalibration(
-    n_heldout=0, engine_agreement=0.0, engine_pearson_r=0.0, protocol_agreement=0.0, protocol_pearson_r=0.0,
-    geometry_agreement=0.0, config=MujocoConfig())
+    n_heldout=128, engine_agreement=0.9297, engine_pearson_r=0.9189, protocol_agreement=0.7891,
+    protocol_pearson_r=0.8115, geometry_agreement=0.7812, config=MujocoConfig())
