@@ -477,8 +477,8 @@ def _findings_md(table: dict, ablation: list[dict], parts: list[dict]) -> str:
         "- Margin: pybullet's hulls touch about 2 mm apart (facts below), MuJoCo's bare hulls at 0, so a finger a "
         "millimetre off the object holds it only in pybullet. Margin alone: "
         f"1 mm {held_one('previous + margin 1 mm')}, 2 mm {held_one('previous + margin 2 mm (Bullet' + chr(39) + 's 1 mm per hull)')}; "
-        f"undoing it in the calibrated set: {held_one('calibrated, margin undone')}. MuJoCo's soft contact sinks "
-        "into the margin under load, which is why the calibrated margin is below 2 mm.",
+        f"undoing it in the calibrated set: {held_one('calibrated, margin undone')}. With MuJoCo's soft contacts "
+        "the best margin came out below Bullet's 2 mm.",
         f"- Friction cone: elliptic alone {held_one('previous + elliptic cone')}; back to pyramidal in the calibrated "
         f"set {held_one('calibrated, cone undone')}.",
         "- Friction coefficient: Bullet multiplies the two bodies' values (3 x 3 = 9), MuJoCo takes the larger (3). "

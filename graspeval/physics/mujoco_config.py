@@ -24,9 +24,11 @@ class MujocoConfig:
 
     What each field stands in for (pybullet's behaviour was measured, see reports/benchmarks.md,
     ``CALIBRATION_SECTION``): Bullet inflates every convex hull by a 1 mm collision margin, so two hulls
-    touch 2 mm apart, while MuJoCo collides the bare hulls; ``margin_m`` opens MuJoCo's contacts that
-    far out. Bullet's contacts are rigid with position correction, MuJoCo's are soft springs
-    (``solref``, ``solimp``); Bullet's friction box per contact point against MuJoCo's cone (``cone``).
+    touch 2 mm apart, while MuJoCo collides the bare hulls; ``margin_m`` opens MuJoCo's contacts before
+    its hulls touch (the search chose 0.9 mm: 2 mm alone agrees less, with MuJoCo's soft contacts).
+    Bullet's contacts are rigid with position correction, MuJoCo's soft constraints (``solref``,
+    ``solimp``); the calibrated impedance is softer than MuJoCo's default, stiffer ones hold objects
+    that pybullet drops.
     Bullet multiplies the two bodies' friction (3 x 3 = 9) and restitution (0.5 x 0 = 0: restitution plays
     no part in the protocol); MuJoCo takes the larger friction of the two geoms, which is what
     ``friction`` sets on both sides (None: the protocol's ``SimConfig`` values).
