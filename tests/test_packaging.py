@@ -172,6 +172,7 @@ def test_sdist_and_wheel_carry_the_code_and_runtime_assets_only(built):
     assert not [r for r in requires if re.match(r"(torch|torchvision|kornia)\b", r) and "extra ==" not in r]
     for pin in ("torch==2.14.1", "torchvision==0.29.1", "kornia>=0.7"):
         assert f'{pin}; extra == "torch"' in requires
+    assert "pyyaml>=6.0" in requires  # the DexYCB reader imports yaml
     assert "graspeval = graspeval.cli:main" in scripts and "uvmodel = uvmodel.cli:main" in scripts
 
 

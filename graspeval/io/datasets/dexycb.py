@@ -58,7 +58,7 @@ def models_dir(root: str | Path) -> Path:
 
 
 def _yaml(path: Path) -> dict[str, Any]:
-    import yaml  # PyYAML, installed with dask
+    import yaml  # PyYAML (a declared dependency)
 
     if not path.is_file():
         raise DatasetError(f"{path}: missing")
