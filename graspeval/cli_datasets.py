@@ -20,7 +20,7 @@ def register(app: typer.Typer, fail: Callable[[list[str] | str], None], console)
     def import_cmd(fmt: str = typer.Argument(..., metavar="FORMAT", help=IMPORT_FORMATS_HELP),
                    source: Path = typer.Argument(..., help="Dataset root folder, or the submission pred.json."),
                    out: Path = typer.Option(..., "--out", help="Schema v1 file to write (.npz)."),
-                   split: Optional[str] = typer.Option(None, "--split", help="freihand: training | evaluation; ho3d: train; dexycb: s0-train | s0-val | s0-test."),
+                   split: Optional[str] = typer.Option(None, "--split", help="freihand: training | evaluation; ho3d: train; dexycb: s0-train ... s3-test (s0-s3 x train, val, test)."),
                    gt: Optional[Path] = typer.Option(None, "--gt", help="freihand-pred / ho3d-pred: the imported ground truth whose sample order the submission follows."),
                    mano_dir: Optional[Path] = typer.Option(None, "--mano-dir", help="The user's MANO folder: hand vertices for HO3D / DexYCB (joints only without it)."),
                    objects: Optional[Path] = typer.Option(None, "--objects", help="Models folder of the dataset's poses, checked to hold <id>/textured_simple.obj (DexYCB default: ROOT/models)."),
@@ -51,19 +51,24 @@ def register(app: typer.Typer, fail: Callable[[list[str] | str], None], console)
                       f"evaluate with:\n  {doc['evaluate']}", highlight=False)
 
     @app.command("export")
-    def export_cmd(fmt: str = typer.Argument(..., metavar="FORMAT", help="freihand | ho3d"),
+    def export_cmd(fmt: str = typer.Argument(..., metavar="FORMAT", help="freihand | ho3d | dexycb"),
                    pred: Path = typer.Argument(..., help="Prediction file (schema v1 .npz)."),
                    out: Path = typer.Option(..., "--out", help="The leaderboard's pred.json to write."),
                    order: Optional[Path] = typer.Option(None, "--order", help="ho3d: its evaluation.txt (the server's order); default the file's order."),
-                   mano_dir: Optional[Path] = typer.Option(None, "--mano-dir", help="Regress missing joints with the user's MANO (mano-* files).")) -> None:
-        """Write predictions in a leaderboard's submission format (FreiHAND or HO3D pred.json)."""
+                   mano_dir: Optional[Path] = typer.Option(None, "--mano-dir", help="Regress missing joints with the user's MANO (mano-* files)."),
+                   root: Optional[Path] = typer.Option(None, "--root", help="dexycb: the DexYCB folder (the results' image ids count the split's frames).")) -> None:
+        """Write predictions in a leaderboard's submission format (FreiHAND or HO3D pred.json, DexYCB HPE results)."""
         from graspeval.io.datasets import DatasetError, export_submission
         from graspeval.io.schema import SchemaError
 
         try:
-            done = export_submission(fmt, pred, out, order, mano_dir)
+            done = export_submission(fmt, pred, out, order, mano_dir, root)
         except SchemaError as err:
             fail([str(p) for p in err.problems])
         except (DatasetError, ValueError, FileNotFoundError) as err:
             fail(str(err))
+        if fmt == "dexycb":
+            console.print(f"{out}: {done['n_samples']} samples of {done['split']} (HPE results, joints in mm)",
+                          highlight=False)
+            return
         console.print(f"{out}: {done['n_samples']} samples ({done['n_verts']} vertices each)", highlight=False)

@@ -35,15 +35,44 @@ def intrinsics(f: float, cx: float, cy: float) -> np.ndarray:
 
 # --- MANO -------------------------------------------------------------------------------------------
 
-def mano_like_dict(seed: int = 0) -> dict:
-    """A dict with MANO_RIGHT.pkl's keys and shapes: the toy hand padded to MANO's 778 vertices."""
+def _ball(n_verts: int, first: int, rings: int = 10) -> tuple[np.ndarray, np.ndarray]:
+    """A closed UV sphere of ``n_verts`` vertices (2 poles + rings x segments, radius 1 cm, 4 cm below
+    the origin) and its outward triangles, numbered from ``first``."""
+    segments = (n_verts - 2) // rings
+    if rings * segments + 2 != n_verts:
+        raise ValueError(f"n_verts: expected 2 + a multiple of {rings}, got {n_verts}")
+    theta = np.pi * np.arange(1, rings + 1) / (rings + 1)
+    phi = 2 * np.pi * np.arange(segments) / segments
+    t, p = np.meshgrid(theta, phi, indexing="ij")
+    ring = np.c_[np.sin(t.ravel()) * np.cos(p.ravel()), np.sin(t.ravel()) * np.sin(p.ravel()), np.cos(t.ravel())]
+    verts = 0.01 * np.vstack([[0.0, 0.0, 1.0], ring, [0.0, 0.0, -1.0]]) + [0.0, -0.04, 0.0]
+    k = np.arange(segments)
+    at = lambda r, s: 1 + r * segments + s % segments  # noqa: E731
+    faces = [np.c_[np.zeros(segments, int), at(0, k), at(0, k + 1)],
+             np.c_[np.full(segments, n_verts - 1), at(rings - 1, k + 1), at(rings - 1, k)]]
+    for r in range(rings - 1):
+        faces += [np.c_[at(r, k), at(r + 1, k), at(r + 1, k + 1)], np.c_[at(r, k), at(r + 1, k + 1), at(r, k + 1)]]
+    return verts, first + np.vstack(faces)
+
+
+def mano_like_dict(seed: int = 0, full_faces: bool = False) -> dict:
+    """A dict with MANO_RIGHT.pkl's keys and shapes: the toy hand padded to MANO's 778 vertices.
+
+    full_faces: the padding is a closed ball, so every vertex is on a face (as in MANO, and as a UV
+    atlas needs); otherwise the padding vertices are random points on no face.
+    """
     toy = toy_hand_arrays("right")
     rng = np.random.default_rng(seed)
     n_extra = N_MANO_VERTS - len(toy["v_template"])
-    v_template = np.vstack([toy["v_template"], 0.01 * rng.random((n_extra, 3))])
+    padding = 0.01 * rng.random((n_extra, 3))
+    faces = toy["faces"]
+    if full_faces:
+        padding, ball_faces = _ball(n_extra, len(toy["v_template"]))
+        faces = np.vstack([faces, ball_faces])
+    v_template = np.vstack([toy["v_template"], padding])
     return {
         "v_template": v_template,
-        "f": toy["faces"].astype(np.uint32),
+        "f": faces.astype(np.uint32),
         "weights": np.vstack([toy["weights"], np.tile(np.eye(16)[0], (n_extra, 1))]),
         "posedirs": 1e-3 * rng.standard_normal((N_MANO_VERTS, 3, 135)),
         "J_regressor": np.hstack([toy["J_regressor"], np.zeros((16, n_extra))]),
@@ -54,10 +83,11 @@ def mano_like_dict(seed: int = 0) -> dict:
     }
 
 
-def write_mano(folder: Path, sides=("right", "left")) -> Path:
+def write_mano(folder: Path, sides=("right", "left"), full_faces: bool = False) -> Path:
     folder.mkdir(parents=True, exist_ok=True)
     for k, side in enumerate(sides):
-        (folder / f"MANO_{side.upper()}.pkl").write_bytes(pickle.dumps(mano_like_dict(seed=k), protocol=2))
+        data = mano_like_dict(seed=k, full_faces=full_faces)
+        (folder / f"MANO_{side.upper()}.pkl").write_bytes(pickle.dumps(data, protocol=2))
     return folder
 
 
@@ -170,10 +200,13 @@ def write_ho3d(root: Path, seed: int = 0) -> dict:
 
 # --- DexYCB ---------------------------------------------------------------------------------------------
 
-def write_dexycb(root: Path, subjects, seed: int = 0, num_frames: int = 1) -> dict:
-    """Subjects with 100 sequences each; labels for the S0 val/test sequences (index % 5 == 4) only.
+def write_dexycb(root: Path, subjects, seed: int = 0, num_frames: int = 1, images: bool = False,
+                 labelled=lambda q: q % 5 == 4) -> dict:
+    """Subjects with 100 sequences each; labels for the sequences ``labelled`` (by index) picks, by default
+    the S0 val/test ones (index % 5 == 4).
 
     Sequence index 4 of the first subject is left-handed; frame 0 of camera 0 of sequence 9 has no hand.
+    images: also write each labelled frame's ``color_%06d.jpg`` (640x480).
     """
     import yaml
 
@@ -199,7 +232,7 @@ def write_dexycb(root: Path, subjects, seed: int = 0, num_frames: int = 1) -> di
             (seq_dir / "meta.yml").write_text(yaml.safe_dump({
                 "serials": list(SERIALS), "num_frames": num_frames, "ycb_ids": [2, 5, 14], "ycb_grasp_ind": 1,
                 "mano_sides": [side], "mano_calib": [calib]}))
-            if q % 5 != 4:
+            if not labelled(q):
                 continue
             for c, serial in enumerate(SERIALS):
                 for f in range(num_frames):
@@ -218,4 +251,6 @@ def write_dexycb(root: Path, subjects, seed: int = 0, num_frames: int = 1) -> di
                     np.savez_compressed(seq_dir / serial / f"labels_{f:06d}.npz", seg=np.zeros((480, 640), np.uint8),
                                         pose_y=pose_y, pose_m=pose_m, joint_3d=joint_3d,
                                         joint_2d=np.zeros((1, 21, 2), np.float32))
+                    if images:
+                        write_jpg(seq_dir / serial / f"color_{f:06d}.jpg", (640, 480))
     return labels

@@ -14,7 +14,8 @@ from graspeval.assets.skinning import skin_hand
 from graspeval.cli import app
 from graspeval.io import read_hand_set, write_hand_set
 from graspeval.io.datasets import DatasetError
-from graspeval.io.datasets.dexycb import SERIALS, SUBJECTS, read_dexycb, s0_split
+from graspeval.io.datasets.dexycb import (DEXYCB_SPLITS, SERIALS, SUBJECTS, dexycb_split, read_dexycb,
+                                          read_hpe_results, s0_split)
 from dataset_fixtures import write_dexycb, write_mano
 from official_eval import dexycb_scores
 
@@ -118,3 +119,89 @@ def test_import_joints_only_and_score_as_hpe_eval(dexycb, tmp_path):
     assert doc["mpvpe_cm"] is None and doc["f5"] is None and doc["pd_mm"] is None and doc["sd_cm"] is None
     report = (tmp_path / "run" / "report.md").read_text()
     assert "skipped: the prediction has joints only" in report
+
+
+def test_s1_to_s3_follow_the_toolkit():
+    """dex_ycb.py: S1 unseen subjects, S2 unseen cameras, S3 unseen grasped objects (sequence blocks i // 5)."""
+    index = {s: i for i, s in enumerate(SUBJECTS)}
+    cams = {s: i for i, s in enumerate(SERIALS)}
+    got = {name: ([index[s] for s in subj], [cams[c] for c in ser], list(seqs))
+           for name, (subj, ser, seqs) in ((n, dexycb_split(n)) for n in DEXYCB_SPLITS)}
+    every, all_cams = list(range(100)), list(range(8))
+    assert got["s1-train"] == ([0, 1, 2, 3, 4, 5, 9], all_cams, every)
+    assert got["s1-val"] == ([6], all_cams, every) and got["s1-test"] == ([7, 8], all_cams, every)
+    assert got["s2-train"] == (list(range(10)), [0, 1, 2, 3, 4, 5], every)
+    assert got["s2-val"][1:] == ([6], every) and got["s2-test"][1:] == ([7], every)
+    assert got["s3-val"] == (list(range(10)), all_cams, list(range(15, 20)) + list(range(95, 100)))
+    assert got["s3-test"][2] == list(range(35, 40)) + list(range(55, 60)) + list(range(75, 80))
+    assert len(got["s3-train"][2]) == 75 and not set(got["s3-train"][2]) & set(got["s3-val"][2] + got["s3-test"][2])
+    for k in range(4):  # each setup's three splits partition (subject, camera, sequence)
+        cells = [{(a, b, c) for a in got[f"s{k}-{n}"][0] for b in got[f"s{k}-{n}"][1] for c in got[f"s{k}-{n}"][2]}
+                 for n in ("train", "val", "test")]
+        assert sum(map(len, cells)) == len(set().union(*cells)) == 8000
+    assert s0_split("s0-val") == (SUBJECTS[:2], tuple(range(4, 100, 5)))
+
+
+def _toolkit_index(root, split) -> dict[str, int]:
+    """Slow reference: the toolkit's enumeration (subject, sequence, camera, frame), every frame counted."""
+    import yaml
+
+    subjects, serials, seqs = dexycb_split(split)
+    out, i = {}, 0
+    for subject in subjects:
+        names = sorted(p.name for p in (root / subject).iterdir() if p.is_dir())
+        for q in seqs:
+            n_frames = yaml.safe_load((root / subject / names[q] / "meta.yml").read_text())["num_frames"]
+            for serial in serials:
+                for f in range(n_frames):
+                    out[f"dexycb/{split}/{subject}/{names[q]}/{serial}/{f:06d}"] = i
+                    i += 1
+    return out
+
+
+def test_s1_val_reads_its_subject_with_the_toolkit_image_ids(tmp_path):
+    root = tmp_path / "DexYCB"
+    write_dexycb(root, [SUBJECTS[6]], labelled=lambda q: q < 10)
+    with pytest.raises(DatasetError, match="labels_000000.npz: missing"):
+        read_dexycb(root, "s1-val")  # S1 val is every sequence of subject 6
+    write_dexycb(root, [SUBJECTS[6]], labelled=lambda q: True)
+    split = read_dexycb(root, "s1-val", side="right")
+    assert {s.split("/")[2] for s in split.sample_id} == {SUBJECTS[6]}
+    assert len(split) == 100 * 8 - 8 - 1  # one left-handed sequence (8 cameras), one frame without a hand
+    ref = _toolkit_index(root, "s1-val")
+    assert split.extra["image_index"].tolist() == [ref[s] for s in split.sample_id]
+    assert split.extra["image_index"][-1] == 799 and 32 not in split.extra["image_index"]  # sequence 4 is left
+
+
+def test_export_hpe_results_as_the_toolkit_reads_and_scores_them(dexycb, tmp_path):
+    root, labels, _ = dexycb
+    truth, ref = read_dexycb(root, "s0-val"), _toolkit_index(root, "s0-val")
+    assert truth.extra["image_index"].tolist() == [ref[s] for s in truth.sample_id]
+    rng = np.random.default_rng(5)
+    pred_joints = truth.joints + 0.01 + 0.006 * rng.standard_normal(truth.joints.shape)
+    order = rng.permutation(len(truth))  # the file's order does not matter: ids do
+    pred = write_hand_set(tmp_path / "pred.npz", sample_id=truth.sample_id[order], hand_joints=pred_joints[order])
+    r = _cli("export", "dexycb", pred, "--out", tmp_path / "res.txt", "--root", root)
+    assert r.exit_code == 0, r.output
+    # parsed as hpe_eval.py's _load_results does; ground truth as its annotation file (labels, mm, by index)
+    results = {}
+    for line in (tmp_path / "res.txt").read_text().splitlines():
+        elems = line.split(",")
+        assert len(elems) == 64
+        results[int(elems[0])] = np.array(elems[1:], dtype=np.float64).reshape(21, 3)
+    gt_mm = {ref[f"dexycb/s0-val/{sid}"]: lab["joint_3d"].reshape(21, 3).astype(np.float64) * 1000
+             for sid, lab in labels.items() if f"dexycb/s0-val/{sid}" in ref and not np.all(lab["joint_3d"] == -1)}
+    assert set(results) == set(gt_mm)
+    ids = sorted(gt_mm)
+    official = dexycb_scores(np.stack([gt_mm[i] for i in ids]), np.stack([results[i] for i in ids]))
+    ours = dexycb_scores(truth.joints * 1000, read_hand_set(pred).hand_joints.astype(np.float64)[np.argsort(order)] * 1000)
+    for name in official:
+        assert official[name] == pytest.approx(ours[name], abs=1e-5)
+    back_ids, back = read_hpe_results(tmp_path / "res.txt")
+    np.testing.assert_allclose(back[np.argsort(back_ids)], read_hand_set(pred).hand_joints[np.argsort(order)], atol=1e-9)
+    # every annotated frame must be there (the toolkit's evaluator asserts it), and --root is needed
+    short = write_hand_set(tmp_path / "short.npz", sample_id=truth.sample_id[1:], hand_joints=pred_joints[1:])
+    r = _cli("export", "dexycb", short, "--out", tmp_path / "r2.txt", "--root", root)
+    assert r.exit_code == 2 and "1 annotated frames of s0-val have no prediction" in r.output
+    r = _cli("export", "dexycb", pred, "--out", tmp_path / "r2.txt")
+    assert r.exit_code == 2 and "--root: the DexYCB folder" in r.output

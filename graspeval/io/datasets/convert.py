@@ -12,11 +12,11 @@ import numpy as np
 from graspeval.io.datasets.common import DatasetError, DatasetSplit
 
 __all__ = ["DATASETS", "EXPORT_FORMATS", "SUBMISSION_FORMATS", "export_submission", "import_dataset",
-           "import_submission", "provenance_path", "read_dataset"]
+           "import_submission", "objects_folder", "provenance_path", "read_dataset"]
 
 DATASETS = ("freihand", "ho3d", "dexycb")
 SUBMISSION_FORMATS = ("freihand-pred", "ho3d-pred")
-EXPORT_FORMATS = ("freihand", "ho3d")
+EXPORT_FORMATS = ("freihand", "ho3d", "dexycb")
 PROVENANCE_SCHEMA = "graspeval.import/1"
 N_MANO_VERTS = 778
 ERR_HO3D_EVALUATION = ("HO3D's evaluation split has no hand annotation beyond the root joint (its ground truth "
@@ -48,8 +48,9 @@ def read_dataset(name: str, root: str | Path, split: str, mano_dir: str | Path |
     return read_dexycb(root, split, mano_dir, side)
 
 
-def _objects_folder(name: str, root: Path, objects_dir: Path | None, object_ids: np.ndarray | None) -> Path | None:
-    """The models folder the ground truth's poses belong to, checked to hold every object used."""
+def objects_folder(name: str, root: Path, objects_dir: Path | None, object_ids: np.ndarray | None) -> Path | None:
+    """The models folder the ground truth's poses belong to, checked to hold every object used (DexYCB:
+    ``<root>/models`` by default; None when the split has no object or no folder is known)."""
     if object_ids is None:
         return None
     if name == "dexycb" and objects_dir is None:
@@ -94,7 +95,7 @@ def import_dataset(name: str, root: str | Path, split: str, out: str | Path, *, 
 
     root, out = Path(root), Path(out)
     data = read_dataset(name, root, split, mano_dir, side)
-    objects = _objects_folder(name, root, None if objects_dir is None else Path(objects_dir), data.object_id)
+    objects = objects_folder(name, root, None if objects_dir is None else Path(objects_dir), data.object_id)
     arrays = data.hand_set_arrays()
     write_hand_set(out, **arrays)
     kind = file_kind({k: v for k, v in arrays.items() if v is not None})
@@ -160,20 +161,24 @@ def import_submission(fmt: str, path: str | Path, gt_path: str | Path, out: str 
 
 
 def export_submission(fmt: str, pred_path: str | Path, out: str | Path, order: str | Path | None = None,
-                      mano_dir: str | Path | None = None) -> dict[str, Any]:
-    """Write a prediction file (schema v1) as the leaderboard's ``pred.json``.
+                      mano_dir: str | Path | None = None, root: str | Path | None = None) -> dict[str, Any]:
+    """Write a prediction file (schema v1) as the leaderboard's ``pred.json`` (DexYCB: the HPE results file).
 
     Args:
-        fmt: ``freihand`` or ``ho3d`` (``EXPORT_FORMATS``).
+        fmt: ``freihand``, ``ho3d`` or ``dexycb`` (``EXPORT_FORMATS``).
         order: HO3D only: its ``evaluation.txt``; the server scores entries in that order.
         mano_dir: where joints are not in the file, they are regressed from the vertices (MANO for mano-*).
+        root: DexYCB only: the dataset folder (the results' image ids count the split's frames).
     """
     from graspeval.io.schema import read_hand_set
 
     if fmt not in EXPORT_FORMATS:
         raise DatasetError(f"format: expected one of {list(EXPORT_FORMATS)}, got {fmt!r}")
+    if (root is not None) != (fmt == "dexycb"):
+        raise DatasetError("--root: the DexYCB folder, needed by dexycb (its image ids count the split's frames) "
+                           "and by no other format")
     hs = read_hand_set(pred_path)
-    if hs.hand_verts is None:
+    if hs.hand_verts is None and fmt != "dexycb":
         raise DatasetError(f"{pred_path}: a joints-only file: the {fmt} server needs vertices too (verts_list)")
     joints = hs.hand_joints
     if joints is None:
@@ -182,6 +187,10 @@ def export_submission(fmt: str, pred_path: str | Path, out: str | Path, order: s
         from graspeval.assets.hands import load_topology
 
         joints = load_topology(hs.hand_model, mano_dir).joints_from_vertices(hs.hand_verts)
+    if fmt == "dexycb":
+        if order is not None:
+            raise DatasetError("--order: DexYCB's image ids come from the split itself; leave --order out")
+        return _export_dexycb(Path(pred_path), hs.sample_id, joints, Path(root), Path(out))
     if fmt == "freihand":
         from graspeval.io.datasets.freihand import write_freihand_submission
 
@@ -194,3 +203,25 @@ def export_submission(fmt: str, pred_path: str | Path, out: str | Path, order: s
         write_ho3d_submission(out, hs.sample_id, joints, hs.hand_verts,
                               None if order is None else read_split_order(order))
     return {"n_samples": len(hs), "n_verts": int(hs.hand_verts.shape[1])}
+
+
+def _export_dexycb(pred_path: Path, sample_id: np.ndarray, joints: np.ndarray, root: Path, out: Path) -> dict[str, Any]:
+    """The HPE results file of one split: every annotated frame of it predicted, each under its toolkit index."""
+    from graspeval.io.datasets.dexycb import read_dexycb, write_hpe_results
+
+    splits = sorted({str(s).split("/")[1] if str(s).startswith("dexycb/") and str(s).count("/") == 5 else "?"
+                     for s in sample_id})
+    if len(splits) != 1 or splits[0] == "?":
+        raise DatasetError(f"{pred_path}: sample_id: expected 'dexycb/<split>/<subject>/<sequence>/<serial>/<frame>' "
+                           f"ids of one split (as `graspeval import dexycb` writes), got splits {splits[:4]}")
+    gt = read_dexycb(root, splits[0])
+    index = {str(s): int(i) for s, i in zip(gt.sample_id, gt.extra["image_index"])}
+    unknown = [str(s) for s in sample_id if str(s) not in index]
+    if unknown:
+        raise DatasetError(f"{pred_path}: {len(unknown)} ids are not annotated frames of {splits[0]}, e.g. {unknown[:2]}")
+    missing = sorted(set(index) - {str(s) for s in sample_id})
+    if missing:
+        raise DatasetError(f"{pred_path}: {len(missing)} annotated frames of {splits[0]} have no prediction, e.g. "
+                           f"{missing[:2]} (the toolkit's evaluator needs every one)")
+    write_hpe_results(out, np.array([index[str(s)] for s in sample_id]), joints)
+    return {"n_samples": int(len(sample_id)), "n_verts": 0, "split": splits[0]}

@@ -1,4 +1,4 @@
-"""DexYCB: the S0 split as the dex-ycb-toolkit defines it, read into graspeval's frames.
+"""DexYCB: the S0-S3 splits as the dex-ycb-toolkit defines them, read into graspeval's frames; HPE results files.
 
 Layout (Chao et al. 2021): ``<subject>/<sequence>/meta.yml`` (serials, num_frames, ycb_ids,
 ycb_grasp_ind, mano_sides, mano_calib); per camera ``<subject>/<sequence>/<serial>/labels_%06d.npz``
@@ -6,9 +6,13 @@ ycb_grasp_ind, mano_sides, mano_calib); per camera ``<subject>/<sequence>/<seria
 (1, 21, 3) metres, joint_2d (1, 21, 2); all -1 where no hand is annotated) and ``color_%06d.jpg``
 (640x480); ``calibration/intrinsics/<serial>_640x480.yml``; ``calibration/mano_<calib>/mano.yml``
 (betas); ``models/<ycb id>/textured_simple.obj``. Frames are in the OpenCV camera frame of each camera,
-joints in the FreiHAND order. The toolkit's S0 split: every subject's 100 sequences sorted by name,
-sequence i in train when i % 5 != 4, else in val (subjects 0-1) or test (subjects 2-9); all 8 cameras.
-Its models are re-centred relative to the YCB scans: evaluate DexYCB poses with ``--objects
+joints in the FreiHAND order. The toolkit's splits (``DexYCBDataset(setup, split)``), every subject's
+100 sequences sorted by name: S0 (seen everything) sequence i in train when i % 5 != 4, else in val
+(subjects 0-1) or test (subjects 2-9), all 8 cameras; S1 (unseen subjects) all sequences and cameras,
+subjects 0-5 and 9 / 6 / 7-8; S2 (unseen views) all subjects and sequences, cameras 0-5 / 6 / 7;
+S3 (unseen grasped objects) all subjects and cameras, sequence i by i // 5 (the grasped object's
+block): in (3, 19) val, in (7, 11, 15) test, else train. A sample's toolkit index (its HPE results
+``image_id``) counts every frame of the split in the order subject, sequence, camera, frame. Its models are re-centred relative to the YCB scans: evaluate DexYCB poses with ``--objects
 <root>/models``, never the bundled scans. Vertices need the user's MANO (joints only without it).
 """
 
@@ -21,7 +25,8 @@ import numpy as np
 
 from graspeval.io.datasets.common import DatasetError, DatasetSplit, as_array
 
-__all__ = ["DEXYCB_SPLITS", "IMAGE_SIZE", "SERIALS", "SUBJECTS", "YCB_CLASSES", "models_dir", "read_dexycb", "s0_split"]
+__all__ = ["DEXYCB_SPLITS", "IMAGE_SIZE", "SERIALS", "SUBJECTS", "YCB_CLASSES", "dexycb_split", "models_dir",
+           "read_dexycb", "read_hpe_results", "s0_split", "write_hpe_results"]
 
 SUBJECTS = (
     "20200709-weiy", "20200813-ceppner", "20200820-amousavian", "20200903-ynarang", "20200908-yux",
@@ -37,19 +42,43 @@ YCB_CLASSES = {
     14: "025_mug", 15: "035_power_drill", 16: "036_wood_block", 17: "037_scissors", 18: "040_large_marker",
     19: "051_large_clamp", 20: "052_extra_large_clamp", 21: "061_foam_brick",
 }
-DEXYCB_SPLITS = ("s0-train", "s0-val", "s0-test")
+DEXYCB_SPLITS = tuple(f"s{k}-{name}" for k in range(4) for name in ("train", "val", "test"))
 SEQUENCES_PER_SUBJECT = 100
 IMAGE_SIZE = (640, 480)  # width, height in pixels
+_ALL = tuple(range(SEQUENCES_PER_SUBJECT))
+_S3_HELD_OUT = {"val": (3, 19), "test": (7, 11, 15)}  # i // 5 of the sequences whose grasped object is unseen
+# (subject indices, camera indices, sequence predicate) of each split, as dex_ycb.py defines them
+_SPLITS = {
+    "s0-train": (range(10), range(8), lambda i: i % 5 != 4),
+    "s0-val": ((0, 1), range(8), lambda i: i % 5 == 4),
+    "s0-test": (range(2, 10), range(8), lambda i: i % 5 == 4),
+    "s1-train": ((0, 1, 2, 3, 4, 5, 9), range(8), lambda i: True),
+    "s1-val": ((6,), range(8), lambda i: True),
+    "s1-test": ((7, 8), range(8), lambda i: True),
+    "s2-train": (range(10), range(6), lambda i: True),
+    "s2-val": (range(10), (6,), lambda i: True),
+    "s2-test": (range(10), (7,), lambda i: True),
+    "s3-train": (range(10), range(8), lambda i: i // 5 not in _S3_HELD_OUT["val"] + _S3_HELD_OUT["test"]),
+    "s3-val": (range(10), range(8), lambda i: i // 5 in _S3_HELD_OUT["val"]),
+    "s3-test": (range(10), range(8), lambda i: i // 5 in _S3_HELD_OUT["test"]),
+}
+
+
+def dexycb_split(split: str) -> tuple[tuple[str, ...], tuple[str, ...], tuple[int, ...]]:
+    """(subjects, camera serials, sequence indices) of a split, as the toolkit's ``DexYCBDataset(setup, split)``."""
+    if split not in DEXYCB_SPLITS:
+        raise DatasetError(f"split: expected one of {list(DEXYCB_SPLITS)}, got {split!r}")
+    subjects, serials, keep = _SPLITS[split]
+    return (tuple(SUBJECTS[i] for i in subjects), tuple(SERIALS[i] for i in serials),
+            tuple(i for i in _ALL if keep(i)))
 
 
 def s0_split(split: str) -> tuple[tuple[str, ...], tuple[int, ...]]:
     """(subjects, sequence indices) of an S0 split, as the toolkit's ``DexYCBDataset('s0', ...)``."""
-    if split not in DEXYCB_SPLITS:
-        raise DatasetError(f"split: expected one of {list(DEXYCB_SPLITS)}, got {split!r}")
-    name = split.split("-")[1]
-    subjects = SUBJECTS if name == "train" else SUBJECTS[:2] if name == "val" else SUBJECTS[2:]
-    keep = (lambda i: i % 5 != 4) if name == "train" else (lambda i: i % 5 == 4)
-    return subjects, tuple(i for i in range(SEQUENCES_PER_SUBJECT) if keep(i))
+    if not split.startswith("s0-") or split not in DEXYCB_SPLITS:
+        raise DatasetError(f"split: expected one of {list(DEXYCB_SPLITS[:3])}, got {split!r}")
+    subjects, _, sequences = dexycb_split(split)
+    return subjects, sequences
 
 
 def models_dir(root: str | Path) -> Path:
@@ -63,7 +92,7 @@ def _yaml(path: Path) -> dict[str, Any]:
     if not path.is_file():
         raise DatasetError(f"{path}: missing")
     try:
-        doc = yaml.safe_load(path.read_text())
+        doc = yaml.load(path.read_text(), Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))  # C: 10x faster
     except yaml.YAMLError as err:
         raise DatasetError(f"{path}: cannot read it as YAML ({err})") from None
     if not isinstance(doc, dict):
@@ -86,7 +115,7 @@ def _sequences(root: Path, subject: str) -> list[str]:
         raise DatasetError(f"{folder}: missing (subject {subject} of the split)")
     names = sorted(p.name for p in folder.iterdir() if p.is_dir())
     if len(names) != SEQUENCES_PER_SUBJECT:
-        raise DatasetError(f"{folder}: expected {SEQUENCES_PER_SUBJECT} sequences (the S0 split is by sequence "
+        raise DatasetError(f"{folder}: expected {SEQUENCES_PER_SUBJECT} sequences (the splits are by sequence "
                            f"index), got {len(names)}: is the download complete?")
     return names
 
@@ -101,8 +130,10 @@ def _load_label(path: Path) -> dict[str, np.ndarray]:
         return {k: npz[k] for k in ("pose_y", "pose_m", "joint_3d")}
 
 
-def _sequence_rows(root: Path, split: str, subject: str, seq: str, side: str | None,
-                   skipped: dict[str, str]) -> list[dict[str, Any]]:
+def _sequence_rows(root: Path, split: str, subject: str, seq: str, serials: tuple[str, ...], side: str | None,
+                   skipped: dict[str, str], offset: int) -> tuple[list[dict[str, Any]], int]:
+    """The annotated frames of one sequence (``side``'s only) and the number of frames it adds to the
+    split's toolkit index (every frame of every camera, annotated or not, ``side`` or not)."""
     meta = _yaml(root / subject / seq / "meta.yml")
     where = root / subject / seq / "meta.yml"
     try:
@@ -113,11 +144,11 @@ def _sequence_rows(root: Path, split: str, subject: str, seq: str, side: str | N
     if ycb_ids[grasp] not in YCB_CLASSES:
         raise DatasetError(f"{where}: ycb_ids[{grasp}] = {ycb_ids[grasp]} is not a DexYCB object index (1..21)")
     if side is not None and hand_side != side:
-        return []
+        return [], len(serials) * n_frames
     betas = as_array(_yaml(root / "calibration" / f"mano_{calib}" / "mano.yml").get("betas"), (None,),
                      str(root / "calibration" / f"mano_{calib}" / "mano.yml"))
     rows = []
-    for serial in SERIALS:
+    for c, serial in enumerate(serials):
         for frame in range(n_frames):
             sid = f"dexycb/{split}/{subject}/{seq}/{serial}/{frame:06d}"
             label_path = root / subject / seq / serial / f"labels_{frame:06d}.npz"
@@ -131,17 +162,18 @@ def _sequence_rows(root: Path, split: str, subject: str, seq: str, side: str | N
                          "pose_m": as_array(label["pose_m"], (1, 51), f"{label_path}: pose_m")[0],
                          "object_id": YCB_CLASSES[ycb_ids[grasp]],
                          "object_pose": np.vstack([pose_y[grasp], [0.0, 0.0, 0.0, 1.0]]),
-                         "image": root / subject / seq / serial / f"color_{frame:06d}.jpg"})
-    return rows
+                         "image": root / subject / seq / serial / f"color_{frame:06d}.jpg",
+                         "image_index": offset + c * n_frames + frame})
+    return rows, len(serials) * n_frames
 
 
 def read_dexycb(root: str | Path, split: str = "s0-test", mano_dir: str | Path | None = None,
                 side: str | None = None) -> DatasetSplit:
-    """Read one S0 split of DexYCB.
+    """Read one split of DexYCB (S0-S3, as the toolkit defines them).
 
     Args:
         root: the DexYCB folder (``$DEX_YCB_DIR``: subjects, ``calibration/``, ``models/``).
-        split: ``s0-train``, ``s0-val`` or ``s0-test``.
+        split: one of ``DEXYCB_SPLITS``: ``s0-train`` ... ``s3-test``.
         mano_dir: the user's MANO folder; with it the vertices come from pose_m (PCA with the mean
             pose, as the toolkit's MANO layer) and the sequence's betas. A file holds one hand model,
             so vertices need ``side``.
@@ -150,20 +182,25 @@ def read_dexycb(root: str | Path, split: str = "s0-test", mano_dir: str | Path |
     Returns:
         DatasetSplit, OpenCV frame of each camera, metres, FreiHAND joint order; object = the
         grasped one (ycb_grasp_ind) with its pose_y. Frames without a hand are in ``skipped``.
+        ``extra["image_index"]`` (N,) int64: each sample's index in the toolkit's dataset of the split
+        (the ``image_id`` of its HPE results file).
     """
     root = Path(root)
     if side not in (None, "right", "left"):
         raise DatasetError(f"side: expected 'right', 'left' or None (both), got {side!r}")
     if mano_dir is not None and side is None:
         raise DatasetError("side: vertices from MANO need one hand model per file: choose 'right' or 'left'")
-    subjects, seq_index = s0_split(split)
-    intrinsics = {s: _intrinsics(root, s) for s in SERIALS}
+    subjects, serials, seq_index = dexycb_split(split)
+    intrinsics = {s: _intrinsics(root, s) for s in serials}
     rows: list[dict[str, Any]] = []
     skipped: dict[str, str] = {}
+    offset = 0
     for subject in subjects:
         names = _sequences(root, subject)
         for i in seq_index:
-            rows += _sequence_rows(root, split, subject, names[i], side, skipped)
+            seq_rows, n_frames = _sequence_rows(root, split, subject, names[i], serials, side, skipped, offset)
+            rows += seq_rows
+            offset += n_frames
     if not rows:
         raise DatasetError(f"{root}: {split}: no frame with an annotated {side or ''} hand".replace("  ", " "))
     verts = None if mano_dir is None else _mano_verts(rows, mano_dir, side)
@@ -173,7 +210,8 @@ def read_dexycb(root: str | Path, split: str = "s0-test", mano_dir: str | Path |
         joints=np.stack([r["joints"] for r in rows]), verts=verts,
         hand_model=None if verts is None else f"mano-{side}",
         object_id=np.array([r["object_id"] for r in rows]), object_pose=np.stack([r["object_pose"] for r in rows]),
-        side=np.array([r["side"] for r in rows]), skipped=skipped)
+        side=np.array([r["side"] for r in rows]), skipped=skipped,
+        extra={"image_index": np.array([r["image_index"] for r in rows], dtype=np.int64)})
 
 
 def _mano_verts(rows: list[dict[str, Any]], mano_dir: str | Path, side: str) -> np.ndarray:
@@ -188,3 +226,53 @@ def _mano_verts(rows: list[dict[str, Any]], mano_dir: str | Path, side: str) -> 
     n_beta = min(model.n_shape, min(len(r["betas"]) for r in rows))
     betas = np.stack([r["betas"][:n_beta] for r in rows])
     return skin_hand(model, axis_angle, betas, pose_m[:, 48:51]).verts
+
+
+HPE_FIELDS = 1 + 21 * 3  # image_id, then x, y, z of the 21 joints
+
+
+def write_hpe_results(path: str | Path, image_index: np.ndarray, joints: np.ndarray) -> Path:
+    """Write the toolkit's hand pose estimation results file (``evaluate_hpe.py --res_file``).
+
+    One line per sample: ``image_id`` (the sample's index in the split, ``extra["image_index"]``), then
+    the 63 numbers x1, y1, z1, ..., x21, y21, z21 in millimetres, camera frame, FreiHAND joint order
+    (the toolkit's), comma-separated; lines sorted by image_id.
+
+    Args:
+        image_index: (N,) int, unique. joints: (N, 21, 3) float, metres, OpenCV camera frame.
+    """
+    index = np.asarray(image_index, dtype=np.int64)
+    joints = np.asarray(joints, dtype=np.float64)
+    if index.ndim != 1 or joints.shape != (len(index), 21, 3):
+        raise ValueError(f"joints: expected shape ({len(index)}, 21, 3) for {len(index)} image ids, got {joints.shape}")
+    if len(np.unique(index)) != len(index):
+        raise ValueError("image_index: expected each image id once")
+    order = np.argsort(index)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "w", encoding="ascii") as f:
+        for i in order:
+            f.write(f"{index[i]}," + ",".join(f"{v:.6f}" for v in 1000.0 * joints[i].ravel()) + "\n")
+    return path
+
+
+def read_hpe_results(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
+    """An HPE results file as the toolkit reads it: (image_index (N,) int64, joints (N, 21, 3) float64 metres)."""
+    path = Path(path)
+    if not path.is_file():
+        raise DatasetError(f"{path}: missing (DexYCB HPE results file)")
+    ids, joints = [], []
+    for k, line in enumerate(path.read_text(encoding="ascii").splitlines(), start=1):
+        if not line.strip():
+            continue
+        elems = line.split(",")
+        if len(elems) != HPE_FIELDS:
+            raise DatasetError(f"{path}: line {k}: expected {HPE_FIELDS} comma-separated numbers, got {len(elems)}")
+        try:
+            ids.append(int(elems[0]))
+            joints.append(np.array(elems[1:], dtype=np.float64).reshape(21, 3) / 1000.0)
+        except ValueError as err:
+            raise DatasetError(f"{path}: line {k}: {err}") from None
+    if len(set(ids)) != len(ids):
+        raise DatasetError(f"{path}: an image_id appears twice")
+    return np.array(ids, dtype=np.int64), np.array(joints).reshape(-1, 21, 3)
