@@ -193,14 +193,38 @@ def train_rgb2uv(
     backbone_weights: Optional[Path] = typer.Option(None, "--backbone-weights",
                                                     help="A torchvision ResNet state dict to start the encoder from."),
     resume: bool = typer.Option(True, "--resume/--no-resume", help="Continue from OUT/last.pt when it exists."),
+    dataset: str = typer.Option("synth", "--dataset", help="synth (--data is a `uvmodel synth` folder), or "
+                                "freihand, ho3d, dexycb (--data is the dataset's root, see the README)."),
+    split: Optional[str] = typer.Option(None, "--split", help="Real datasets: training split (default training, "
+                                        "train, s0-train)."),
+    val_split: Optional[str] = typer.Option(None, "--val-split", help="Real datasets: validation split of the same "
+                                            "root (default evaluation, none, s0-val)."),
+    mano_dir: Optional[Path] = typer.Option(None, "--mano-dir", help="Real datasets: folder with MANO_RIGHT.pkl "
+                                            "(vertices, and the UV atlas built from it; default $UVGRASP_MANO_DIR)."),
+    objects: Optional[Path] = typer.Option(None, "--objects", help="Real datasets: the object models the poses "
+                                           "belong to (HO3D: YCB-Video models; DexYCB: default ROOT/models)."),
 ) -> None:
-    """Train RGB2UV (U-Net: UV coordinate map, contact mask, texture) on synthetic data."""
+    """Train RGB2UV (U-Net: UV coordinate map, contact mask, texture) on synthetic data or FreiHAND / HO3D / DexYCB."""
     from uvmodel.train.checkpoint import CheckpointError
     from uvmodel.train.commands import run_train_rgb2uv
 
-    for name, folder in (("--data", data), ("--val", val)):
-        if folder is not None and not (folder / "index.json").is_file():
-            _fail(f"{name}: {str(folder)!r} is not a dataset folder (no index.json)")
+    real = ("freihand", "ho3d", "dexycb")
+    if dataset not in ("synth", *real):
+        _fail(f"--dataset: expected synth, {', '.join(real)}, got {dataset!r}")
+    if dataset == "synth":
+        for name, folder in (("--data", data), ("--val", val)):
+            if folder is not None and not (folder / "index.json").is_file():
+                _fail(f"{name}: {str(folder)!r} is not a dataset folder (no index.json)")
+        given = [n for n, v in (("--split", split), ("--val-split", val_split), ("--mano-dir", mano_dir),
+                                ("--objects", objects)) if v is not None]
+        if given:
+            _fail(f"{', '.join(given)}: only with --dataset freihand, ho3d or dexycb")
+    else:
+        if val is not None:
+            _fail(f"--val: a synthetic folder; with --dataset {dataset} choose --val-split of the same root")
+        for name, folder in (("--data", data), ("--mano-dir", mano_dir), ("--objects", objects)):
+            if folder is not None and not folder.is_dir():
+                _fail(f"{name}: {str(folder)!r} is not a folder")
     if backbone_weights is not None and not backbone_weights.is_file():
         _fail(f"--backbone-weights: {str(backbone_weights)!r} is not a file")
     if not resume and (out / "last.pt").exists():
@@ -208,7 +232,8 @@ def train_rgb2uv(
     try:
         summary = run_train_rgb2uv(data, val, out, preset, epochs=epochs, batch_size=batch_size, lr=lr, device=device,
                                    seed=seed, workers=workers, root=root, backbone_weights=backbone_weights,
-                                   log=lambda m: _err.print(m, highlight=False))
+                                   log=lambda m: _err.print(m, highlight=False), dataset=dataset, split=split,
+                                   val_split=val_split, mano_dir=mano_dir, objects=objects)
     except (CheckpointError, ValueError) as exc:
         _fail(str(exc))
     _err.print(f"trained {summary.epochs_run} epochs ({summary.steps_run} steps, {summary.seconds:.0f} s); "

@@ -7,19 +7,38 @@ import shlex
 import sys
 from pathlib import Path
 
-__all__ = ["load_maps", "run_train_rgb2uv", "run_train_vae", "rgb2uv_datasets", "vae_datasets"]
+__all__ = ["load_maps", "reader_datasets", "real_readers", "run_train_rgb2uv", "run_train_vae", "rgb2uv_datasets",
+           "vae_datasets"]
 
 
 def rgb2uv_datasets(net, augment, data: Path, val: Path | None, seed: int, mapper):
     """(train, val) HandObjectDatasets of synthetic folders for RGB2UV; val None: the first 32 training
     samples without augmentation (a smoke check, said so in the log)."""
-    from uvmodel.uv import DataConfig, HandObjectDataset, SynthReader
+    from uvmodel.uv import SynthReader
+
+    return reader_datasets(net, augment, SynthReader(data), None if val is None else SynthReader(val), seed, mapper)
+
+
+def real_readers(dataset: str, root: Path, split: str | None, val_split: str | None, mano_dir, objects):
+    """(train, val or None) ``uvmodel.data.real.RealReader``s of a FreiHAND / HO3D / DexYCB folder;
+    ``val_split`` None: the dataset's default validation split (none for HO3D)."""
+    from uvmodel.data.real import VAL_SPLITS, open_real_reader
+
+    val_split = VAL_SPLITS.get(dataset) if val_split is None else val_split
+    train_reader = open_real_reader(dataset, root, split, mano_dir, objects)
+    val_reader = None if val_split is None else open_real_reader(dataset, root, val_split, mano_dir, objects)
+    return train_reader, val_reader
+
+
+def reader_datasets(net, augment, train_reader, val_reader, seed: int, mapper):
+    """(train, val) HandObjectDatasets of two SampleReaders; val_reader None: the first 32 training
+    samples without augmentation."""
+    from uvmodel.uv import DataConfig, HandObjectDataset
 
     common = dict(image_size=net.image_size, uv_resolution=net.uv_resolution, texture_target=False, seed=seed)
-    train_set = HandObjectDataset(SynthReader(data), DataConfig(augment=augment, **common), mapper=mapper)
-    val_reader = SynthReader(val) if val is not None else SynthReader(data)
-    val_set = HandObjectDataset(val_reader, DataConfig(augment=None, **common), mapper=mapper)
-    if val is None:
+    train_set = HandObjectDataset(train_reader, DataConfig(augment=augment, **common), mapper=mapper)
+    val_set = HandObjectDataset(val_reader or train_reader, DataConfig(augment=None, **common), mapper=mapper)
+    if val_reader is None:
         import torch
 
         val_set = torch.utils.data.Subset(val_set, list(range(min(32, len(val_set)))))
@@ -29,8 +48,14 @@ def rgb2uv_datasets(net, augment, data: Path, val: Path | None, seed: int, mappe
 def run_train_rgb2uv(data: Path, val: Path | None, out: Path, preset: str, *, epochs=None, batch_size=None, lr=None,
                      device: str = "cpu", seed: int = 0, workers: int = 0, root: str | None = None,
                      backbone_weights: Path | None = None, progress: bool = True, log=print,
-                     stop_after_steps: int | None = None):
-    """Train RGB2UV with a preset (``uvmodel.train.presets``) into ``out``; resumes from out/last.pt."""
+                     stop_after_steps: int | None = None, dataset: str = "synth", split: str | None = None,
+                     val_split: str | None = None, mano_dir: Path | None = None, objects: Path | None = None):
+    """Train RGB2UV with a preset (``uvmodel.train.presets``) into ``out``; resumes from out/last.pt.
+
+    ``dataset`` "synth": ``data`` / ``val`` are ``uvmodel synth`` folders; "freihand", "ho3d", "dexycb":
+    ``data`` is the dataset's root, read with ``split`` / ``val_split`` (``uvmodel.data.real``), MANO's
+    topology with the atlas generated from ``mano_dir``, object models from ``objects``.
+    """
     import torch
 
     from uvmodel.train.loop import train
@@ -39,10 +64,19 @@ def run_train_rgb2uv(data: Path, val: Path | None, out: Path, preset: str, *, ep
 
     p = rgb2uv_preset(preset, epochs=epochs, batch_size=batch_size, lr=lr, device=device, seed=seed,
                       workers=workers, root=root)
-    task = RGB2UVTask(p.net, p.weights, preset=p.name, backbone_weights=backbone_weights)
-    train_set, val_set = rgb2uv_datasets(p.net, p.augment, data, val, seed, task.mapper)
-    if val is None:
-        log("no --val: validating on the first 32 training samples (not a held-out score)")
+    if dataset == "synth":
+        task = RGB2UVTask(p.net, p.weights, preset=p.name, backbone_weights=backbone_weights)
+        train_set, val_set = rgb2uv_datasets(p.net, p.augment, data, val, seed, task.mapper)
+        held_out = val is not None
+    else:  # the readers first: a joints-only split is refused before the atlas is made
+        readers = real_readers(dataset, data, split, val_split, mano_dir, objects)
+        task = RGB2UVTask(p.net, p.weights, hand_model=readers[0].hand_model, preset=p.name,
+                          backbone_weights=backbone_weights, mano_dir=mano_dir)
+        train_set, val_set = reader_datasets(p.net, p.augment, *readers, seed, task.mapper)
+        held_out = readers[1] is not None
+    if not held_out:
+        log(f"no {'--val' if dataset == 'synth' else 'validation split'}: validating on the first 32 training "
+            "samples (not a held-out score)")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     import os
@@ -51,7 +85,10 @@ def run_train_rgb2uv(data: Path, val: Path | None, out: Path, preset: str, *, ep
         (out / "command.json").write_text(json.dumps({
             "command": "uvmodel " + " ".join(shlex.quote(a) for a in sys.argv[1:]), "preset": p.name,
             "data": str(data), "val": None if val is None else str(val), "torch": torch.__version__,
-            "backbone_weights": None if backbone_weights is None else str(backbone_weights)}, indent=1) + "\n")
+            "backbone_weights": None if backbone_weights is None else str(backbone_weights),
+            "dataset": dataset, "split": split, "val_split": val_split,
+            "mano_dir": None if mano_dir is None else str(mano_dir), "objects": None if objects is None else str(objects),
+            "hand_model": task.hand_model, "uv_atlas": task.mapper.atlas_hash}, indent=1) + "\n")
     return train(task, train_set, val_set, p.train, out, progress=progress, log=log,
                  stop_after_steps=stop_after_steps)
 

@@ -31,19 +31,20 @@ class LossWeights:
 class RGB2UVTask:
     """Args: net: the network's options. weights: the loss weights. hand_model: topology of the data;
     mapper: its UVMapper at R (None builds it); preset: the preset's name (recorded);
-    backbone_weights: a torchvision ResNet state dict file the encoder starts from (None: random)."""
+    backbone_weights: a torchvision ResNet state dict file the encoder starts from (None: random);
+    mano_dir: the user's MANO folder when ``hand_model`` is mano-* (default ``UVGRASP_MANO_DIR``)."""
 
     kind = "rgb2uv"
 
     def __init__(self, net: RGB2UVConfig, weights: LossWeights = LossWeights(), hand_model: str = "openhand-right",
-                 mapper=None, preset: str = "", backbone_weights=None) -> None:
+                 mapper=None, preset: str = "", backbone_weights=None, mano_dir=None) -> None:
         from graspeval.assets.hands import load_topology
         from uvmodel.uv.mapper import UVMapper
 
         self.net, self.weights, self.hand_model, self.preset = net, weights, hand_model, preset
         self.backbone_weights = backbone_weights
-        self.mapper = mapper if mapper is not None else UVMapper(hand_model, net.uv_resolution)
-        self.topology = load_topology(hand_model)
+        self.mapper = mapper if mapper is not None else UVMapper(hand_model, net.uv_resolution, mano_dir=mano_dir)
+        self.topology = load_topology(hand_model, mano_dir)
 
     def build_model(self) -> RGB2UV:
         from uvmodel.nets.rgb2uv import load_backbone_weights

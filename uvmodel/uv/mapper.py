@@ -12,9 +12,10 @@ import numpy as np
 import torch
 
 from graspeval import paths
-from graspeval.assets.hands import HandModelData, load_hand_model
+from graspeval.assets.hands import HandModelData
 from uvmodel.checks import check_shape
 from uvmodel.uv import stencil
+from uvmodel.uv.generated_atlas import atlas_hash, uv_hand_model, with_generated_atlas
 
 __all__ = ["CACHE_VERSION", "SAMPLING", "UVAtlas", "UVMapper", "build_atlas", "default_cache_dir"]
 
@@ -170,28 +171,31 @@ class UVMapper(torch.nn.Module):
     bilinear sampling for comparison. Both are linear in the map, so differentiable.
 
     Args:
-        hand_model: a name from ``graspeval.assets.KNOWN_HAND_MODELS`` or a ``HandModelData`` with UVs.
+        hand_model: a name from ``graspeval.assets.KNOWN_HAND_MODELS`` or a ``HandModelData``; one
+            without UVs (MANO) gets an atlas generated from its mesh (``uvmodel.uv.generated_atlas``).
         resolution: R, texels per side.
         cache_dir: folder of the atlas cache (keyed by a hash of vt, ft, faces, R and the algorithm
             version); None = ``default_cache_dir()``; False = no disk cache.
         sampling: ``map_to_mesh``'s scheme, one of ``SAMPLING``: "fit" (default) or "bilinear".
+        mano_dir: the user's MANO folder for a mano-* name (default ``UVGRASP_MANO_DIR``).
     """
 
     def __init__(self, hand_model: str | HandModelData = "openhand-right", resolution: int = 256,
-                 cache_dir: str | Path | None | bool = None, sampling: str = "fit") -> None:
+                 cache_dir: str | Path | None | bool = None, sampling: str = "fit",
+                 mano_dir: str | Path | None = None) -> None:
         super().__init__()
         if sampling not in SAMPLING:
             raise ValueError(f"sampling: expected one of {SAMPLING}, got {sampling!r}")
-        data = hand_model if isinstance(hand_model, HandModelData) else load_hand_model(hand_model)
-        if data.vt is None:
-            raise ValueError(f"hand_model: {data.name!r} has no UV atlas (vt/ft)")
         if int(resolution) < 4:
             raise ValueError(f"resolution: expected >= 4, got {resolution}")
-        self.resolution, self.n_verts, self.name, self.sampling = int(resolution), data.n_verts, data.name, sampling
-        vt, ft, faces = (np.array(data.vt, np.float64), np.array(data.ft, np.int64),
-                         np.array(data.faces, np.int64))
         folder = None if cache_dir is False else str(cache_dir if cache_dir not in (None, True)
                                                      else default_cache_dir())
+        data = (with_generated_atlas(hand_model, folder) if isinstance(hand_model, HandModelData)
+                else uv_hand_model(hand_model, mano_dir, folder))
+        self.resolution, self.n_verts, self.name, self.sampling = int(resolution), data.n_verts, data.name, sampling
+        self.atlas_hash = atlas_hash(data.vt, data.ft)
+        vt, ft, faces = (np.array(data.vt, np.float64), np.array(data.ft, np.int64),
+                         np.array(data.faces, np.int64))
         self.atlas = _load_or_build(_atlas_key(vt, ft, faces, self.resolution), folder, vt.tobytes(),
                                     ft.tobytes(), faces.tobytes(), len(vt), self.resolution)
         a = self.atlas
