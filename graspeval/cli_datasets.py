@@ -10,7 +10,8 @@ import typer
 
 __all__ = ["register"]
 
-IMPORT_FORMATS_HELP = "freihand | ho3d | dexycb (a dataset split) or freihand-pred | ho3d-pred (a pred.json)"
+IMPORT_FORMATS_HELP = ("freihand | ho3d | dexycb (a dataset split) or freihand-pred | ho3d-pred (a pred.json) | "
+                       "dexycb-pred (an HPE results file)")
 
 
 def register(app: typer.Typer, fail: Callable[[list[str] | str], None], console) -> None:
@@ -24,7 +25,8 @@ def register(app: typer.Typer, fail: Callable[[list[str] | str], None], console)
                    gt: Optional[Path] = typer.Option(None, "--gt", help="freihand-pred / ho3d-pred: the imported ground truth whose sample order the submission follows."),
                    mano_dir: Optional[Path] = typer.Option(None, "--mano-dir", help="The user's MANO folder: hand vertices for HO3D / DexYCB (joints only without it)."),
                    objects: Optional[Path] = typer.Option(None, "--objects", help="Models folder of the dataset's poses, checked to hold <id>/textured_simple.obj (DexYCB default: ROOT/models)."),
-                   side: Optional[str] = typer.Option(None, "--side", help="dexycb: right | left (needed with --mano-dir); default both (joints only).")) -> None:
+                   side: Optional[str] = typer.Option(None, "--side", help="dexycb: right | left (needed with --mano-dir); default both (joints only)."),
+                   root: Optional[Path] = typer.Option(None, "--root", help="dexycb-pred: the DexYCB folder (the results' image ids count the split's frames).")) -> None:
         """Write a dataset split as ground truth, or a leaderboard submission as predictions (schema v1)."""
         from graspeval.io.datasets import DATASETS, SUBMISSION_FORMATS, DatasetError, import_dataset, import_submission
         from graspeval.io.schema import SchemaError
@@ -33,7 +35,7 @@ def register(app: typer.Typer, fail: Callable[[list[str] | str], None], console)
             if fmt in SUBMISSION_FORMATS:
                 if gt is None:
                     fail(f"{fmt}: --gt GT.npz is required (the submission's entries follow the ground truth's order)")
-                done = import_submission(fmt, source, gt, out)
+                done = import_submission(fmt, source, gt, out, root)
                 console.print(f"{out}: {done['n_samples']} predictions from {done['n_entries']} entries of {source}"
                               + (" (objects from the ground truth)" if done["objects_from_gt"] else ""), highlight=False)
                 return

@@ -173,7 +173,7 @@ def test_s1_val_reads_its_subject_with_the_toolkit_image_ids(tmp_path):
     assert split.extra["image_index"][-1] == 799 and 32 not in split.extra["image_index"]  # sequence 4 is left
 
 
-def test_export_hpe_results_as_the_toolkit_reads_and_scores_them(dexycb, tmp_path):
+def test_hpe_results_export_import_round_trip_scored_as_the_toolkit_reads_them(dexycb, tmp_path):
     root, labels, _ = dexycb
     truth, ref = read_dexycb(root, "s0-val"), _toolkit_index(root, "s0-val")
     assert truth.extra["image_index"].tolist() == [ref[s] for s in truth.sample_id]
@@ -199,6 +199,13 @@ def test_export_hpe_results_as_the_toolkit_reads_and_scores_them(dexycb, tmp_pat
         assert official[name] == pytest.approx(ours[name], abs=1e-5)
     back_ids, back = read_hpe_results(tmp_path / "res.txt")
     np.testing.assert_allclose(back[np.argsort(back_ids)], read_hand_set(pred).hand_joints[np.argsort(order)], atol=1e-9)
+    # and back: import dexycb-pred gives the same arrays, in the ground truth's order
+    gt = write_hand_set(tmp_path / "gt.npz", sample_id=truth.sample_id, hand_joints=truth.joints)
+    r = _cli("import", "dexycb-pred", tmp_path / "res.txt", "--gt", gt, "--root", root, "--out", tmp_path / "back.npz")
+    assert r.exit_code == 0, r.output
+    again = read_hand_set(tmp_path / "back.npz")
+    assert again.kind == "joints-only" and again.sample_id.tolist() == truth.sample_id.tolist()
+    np.testing.assert_allclose(again.hand_joints, read_hand_set(pred).hand_joints[np.argsort(order)], atol=1e-7)
     # every annotated frame must be there (the toolkit's evaluator asserts it), and --root is needed
     short = write_hand_set(tmp_path / "short.npz", sample_id=truth.sample_id[1:], hand_joints=pred_joints[1:])
     r = _cli("export", "dexycb", short, "--out", tmp_path / "r2.txt", "--root", root)

@@ -15,7 +15,7 @@ __all__ = ["DATASETS", "EXPORT_FORMATS", "SUBMISSION_FORMATS", "export_submissio
            "import_submission", "objects_folder", "provenance_path", "read_dataset"]
 
 DATASETS = ("freihand", "ho3d", "dexycb")
-SUBMISSION_FORMATS = ("freihand-pred", "ho3d-pred")
+SUBMISSION_FORMATS = ("freihand-pred", "ho3d-pred", "dexycb-pred")
 EXPORT_FORMATS = ("freihand", "ho3d", "dexycb")
 PROVENANCE_SCHEMA = "graspeval.import/1"
 N_MANO_VERTS = 778
@@ -134,17 +134,25 @@ def _gt_rows(fmt: str, gt: Any, n_entries: int, path: Path) -> np.ndarray:
     return np.arange(len(gt))
 
 
-def import_submission(fmt: str, path: str | Path, gt_path: str | Path, out: str | Path) -> dict[str, Any]:
-    """A leaderboard ``pred.json`` as a schema v1 prediction file matched to ``gt_path``'s sample ids.
+def import_submission(fmt: str, path: str | Path, gt_path: str | Path, out: str | Path,
+                      root: str | Path | None = None) -> dict[str, Any]:
+    """A leaderboard ``pred.json`` (DexYCB: an HPE results file) as a schema v1 prediction file matched to
+    ``gt_path``'s sample ids.
 
     The objects (id and pose) are the ground truth's when it has them: leaderboards judge the hand
-    only, so the predicted hand is judged against the true object.
+    only, so the predicted hand is judged against the true object. ``root``: DexYCB only, its folder
+    (the results' image ids count the split's frames).
     """
     from graspeval.io.schema import read_hand_set, write_hand_set
 
     if fmt not in SUBMISSION_FORMATS:
         raise DatasetError(f"format: expected one of {list(SUBMISSION_FORMATS)}, got {fmt!r}")
+    if (root is not None) != (fmt == "dexycb-pred"):
+        raise DatasetError("--root: the DexYCB folder, needed by dexycb-pred (its image ids count the split's "
+                           "frames) and by no other format")
     path = Path(path)
+    if fmt == "dexycb-pred":
+        return _import_dexycb(path, read_hand_set(gt_path), Path(root), Path(out))
     if fmt == "freihand-pred":
         from graspeval.io.datasets.freihand import read_freihand_submission as read
     else:
@@ -205,23 +213,52 @@ def export_submission(fmt: str, pred_path: str | Path, out: str | Path, order: s
     return {"n_samples": len(hs), "n_verts": int(hs.hand_verts.shape[1])}
 
 
-def _export_dexycb(pred_path: Path, sample_id: np.ndarray, joints: np.ndarray, root: Path, out: Path) -> dict[str, Any]:
-    """The HPE results file of one split: every annotated frame of it predicted, each under its toolkit index."""
-    from graspeval.io.datasets.dexycb import read_dexycb, write_hpe_results
-
+def _split_of_ids(where: Path, sample_id: np.ndarray) -> str:
+    """The one DexYCB split named by ``dexycb/<split>/<subject>/<sequence>/<serial>/<frame>`` ids."""
     splits = sorted({str(s).split("/")[1] if str(s).startswith("dexycb/") and str(s).count("/") == 5 else "?"
                      for s in sample_id})
     if len(splits) != 1 or splits[0] == "?":
-        raise DatasetError(f"{pred_path}: sample_id: expected 'dexycb/<split>/<subject>/<sequence>/<serial>/<frame>' "
+        raise DatasetError(f"{where}: sample_id: expected 'dexycb/<split>/<subject>/<sequence>/<serial>/<frame>' "
                            f"ids of one split (as `graspeval import dexycb` writes), got splits {splits[:4]}")
-    gt = read_dexycb(root, splits[0])
-    index = {str(s): int(i) for s, i in zip(gt.sample_id, gt.extra["image_index"])}
+    return splits[0]
+
+
+def _dexycb_image_index(root: Path, split: str) -> dict[str, int]:
+    from graspeval.io.datasets.dexycb import read_dexycb
+
+    gt = read_dexycb(root, split)
+    return {str(s): int(i) for s, i in zip(gt.sample_id, gt.extra["image_index"])}
+
+
+def _import_dexycb(path: Path, gt: Any, root: Path, out: Path) -> dict[str, Any]:
+    """An HPE results file as a joints-only prediction file, one row per ground-truth sample."""
+    from graspeval.io.datasets.dexycb import read_hpe_results
+    from graspeval.io.schema import write_hand_set
+
+    image_ids, joints = read_hpe_results(path)
+    index = _dexycb_image_index(root, _split_of_ids(Path(gt.path), gt.sample_id))
+    row_of = {int(i): k for k, i in enumerate(image_ids)}
+    missing = [str(s) for s in gt.sample_id if str(s) not in index or index[str(s)] not in row_of]
+    if missing:
+        raise DatasetError(f"{path}: no line for {len(missing)} ground-truth samples, e.g. {missing[:2]}")
+    rows = np.array([row_of[index[str(s)]] for s in gt.sample_id], dtype=np.int64)
+    write_hand_set(out, sample_id=gt.sample_id, hand_joints=joints[rows], object_id=gt.object_id,
+                   object_pose=gt.object_pose)
+    return {"n_samples": int(len(rows)), "n_entries": int(len(image_ids)), "objects_from_gt": gt.object_id is not None}
+
+
+def _export_dexycb(pred_path: Path, sample_id: np.ndarray, joints: np.ndarray, root: Path, out: Path) -> dict[str, Any]:
+    """The HPE results file of one split: every annotated frame of it predicted, each under its toolkit index."""
+    from graspeval.io.datasets.dexycb import write_hpe_results
+
+    split = _split_of_ids(pred_path, sample_id)
+    index = _dexycb_image_index(root, split)
     unknown = [str(s) for s in sample_id if str(s) not in index]
     if unknown:
-        raise DatasetError(f"{pred_path}: {len(unknown)} ids are not annotated frames of {splits[0]}, e.g. {unknown[:2]}")
+        raise DatasetError(f"{pred_path}: {len(unknown)} ids are not annotated frames of {split}, e.g. {unknown[:2]}")
     missing = sorted(set(index) - {str(s) for s in sample_id})
     if missing:
-        raise DatasetError(f"{pred_path}: {len(missing)} annotated frames of {splits[0]} have no prediction, e.g. "
+        raise DatasetError(f"{pred_path}: {len(missing)} annotated frames of {split} have no prediction, e.g. "
                            f"{missing[:2]} (the toolkit's evaluator needs every one)")
     write_hpe_results(out, np.array([index[str(s)] for s in sample_id]), joints)
-    return {"n_samples": int(len(sample_id)), "n_verts": 0, "split": splits[0]}
+    return {"n_samples": int(len(sample_id)), "n_verts": 0, "split": split}
