@@ -194,18 +194,19 @@ def test_hpe_results_export_import_round_trip_scored_as_the_toolkit_reads_them(d
     assert set(results) == set(gt_mm)
     ids = sorted(gt_mm)
     official = dexycb_scores(np.stack([gt_mm[i] for i in ids]), np.stack([results[i] for i in ids]))
-    ours = dexycb_scores(truth.joints * 1000, read_hand_set(pred).hand_joints.astype(np.float64)[np.argsort(order)] * 1000)
+    pred_back = read_hand_set(pred).hand_joints.astype(np.float64)[np.argsort(order)]  # truth's order
+    ours = dexycb_scores(truth.joints * 1000, pred_back * 1000)
     for name in official:
         assert official[name] == pytest.approx(ours[name], abs=1e-5)
     back_ids, back = read_hpe_results(tmp_path / "res.txt")
-    np.testing.assert_allclose(back[np.argsort(back_ids)], read_hand_set(pred).hand_joints[np.argsort(order)], atol=1e-9)
+    np.testing.assert_allclose(back[np.argsort(back_ids)], pred_back, atol=1e-9)
     # and back: import dexycb-pred gives the same arrays, in the ground truth's order
     gt = write_hand_set(tmp_path / "gt.npz", sample_id=truth.sample_id, hand_joints=truth.joints)
     r = _cli("import", "dexycb-pred", tmp_path / "res.txt", "--gt", gt, "--root", root, "--out", tmp_path / "back.npz")
     assert r.exit_code == 0, r.output
     again = read_hand_set(tmp_path / "back.npz")
     assert again.kind == "joints-only" and again.sample_id.tolist() == truth.sample_id.tolist()
-    np.testing.assert_allclose(again.hand_joints, read_hand_set(pred).hand_joints[np.argsort(order)], atol=1e-7)
+    np.testing.assert_allclose(again.hand_joints, pred_back, atol=1e-7)
     # every annotated frame must be there (the toolkit's evaluator asserts it), and --root is needed
     short = write_hand_set(tmp_path / "short.npz", sample_id=truth.sample_id[1:], hand_joints=pred_joints[1:])
     r = _cli("export", "dexycb", short, "--out", tmp_path / "r2.txt", "--root", root)

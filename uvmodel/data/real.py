@@ -49,8 +49,10 @@ class RealReader:
 
     def __init__(self, split, objects: str | Path | None = None) -> None:
         if split.verts is None or split.joints is None:
-            how = ("its vertices come from the MANO parameters: pass --mano-dir (the folder with MANO_RIGHT.pkl) or set UVGRASP_MANO_DIR"
-                   if split.joints is not None else "this split has no hand annotations to train on")
+            how = "this split has no hand annotations to train on"
+            if split.joints is not None:
+                how = ("its vertices come from the MANO parameters: pass --mano-dir (the folder with "
+                       "MANO_RIGHT.pkl) or set UVGRASP_MANO_DIR")
             raise ValueError(ERR_JOINTS_ONLY.format(dataset=split.dataset, split=split.split, how=how))
         if split.object_id is not None and objects is None:
             raise ValueError(ERR_NO_OBJECTS.format(dataset=split.dataset, split=split.split))

@@ -26,7 +26,8 @@ __all__ = ["ATLAS_VERSION", "ERR_NEEDS_MANO", "XATLAS_OPTIONS", "atlas_hash", "g
 ATLAS_VERSION = 1  # bumped when generate_uv_atlas changes what it computes
 # Pack for a 1024-texel texture with 2 texels between charts (as the bundled open hand's atlas).
 XATLAS_OPTIONS = {"resolution": 1024, "padding": 2, "bilinear": True}
-ERR_NEEDS_MANO = "{name}: its UV atlas is built here from MANO's own template mesh and faces (MANO ships no UVs): {reason}"
+ERR_NEEDS_MANO = ("{name}: its UV atlas is built here from MANO's own template mesh and faces "
+                  "(MANO ships no UVs): {reason}")
 
 
 def generate_uv_atlas(v_template: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -12,7 +12,8 @@ joints in the FreiHAND order. The toolkit's splits (``DexYCBDataset(setup, split
 subjects 0-5 and 9 / 6 / 7-8; S2 (unseen views) all subjects and sequences, cameras 0-5 / 6 / 7;
 S3 (unseen grasped objects) all subjects and cameras, sequence i by i // 5 (the grasped object's
 block): in (3, 19) val, in (7, 11, 15) test, else train. A sample's toolkit index (its HPE results
-``image_id``) counts every frame of the split in the order subject, sequence, camera, frame. Its models are re-centred relative to the YCB scans: evaluate DexYCB poses with ``--objects
+``image_id``) counts every frame of the split in the order subject, sequence, camera, frame.
+Its models are re-centred relative to the YCB scans: evaluate DexYCB poses with ``--objects
 <root>/models``, never the bundled scans. Vertices need the user's MANO (joints only without it).
 """
 
@@ -92,7 +93,8 @@ def _yaml(path: Path) -> dict[str, Any]:
     if not path.is_file():
         raise DatasetError(f"{path}: missing")
     try:
-        doc = yaml.load(path.read_text(), Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))  # C: 10x faster
+        # the C loader when PyYAML has it: about 10x faster on a meta.yml
+        doc = yaml.load(path.read_text(), Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))
     except yaml.YAMLError as err:
         raise DatasetError(f"{path}: cannot read it as YAML ({err})") from None
     if not isinstance(doc, dict):
