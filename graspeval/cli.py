@@ -107,6 +107,7 @@ def evaluate_cmd(pred: Path = typer.Argument(..., help="Prediction file (schema 
                  siv_exact: bool = typer.Option(False, "--siv-exact", help="Also siv_exact_cm3: exact intersection volume by mesh booleans (watertight objects)."),
                  sd_jitter: int = typer.Option(0, "--sd-jitter", min=0, help="K extra SD simulations per sample with the scene translated by sub-millimetre offsets: SD's own noise."),
                  seed: int = typer.Option(0, "--seed", help="Seed of the --sd-jitter offsets."),
+                 sd_protocol: str = typer.Option("obman", "--protocol", help="SD protocol: obman | obman-vhacd | obman-exact (see graspeval sd --help)."),
                  no_progress: bool = typer.Option(False, "--no-progress", help="No progress bar."),
                  preset: str = typer.Option("default", "--preset", help="Metrics the report leads with: default | freihand | ho3d | dexycb.")) -> None:
     """Score predictions: PD, SIV, contact (and SD); with --gt also MPJPE, MPVPE, F-scores, AUC."""
@@ -119,7 +120,8 @@ def evaluate_cmd(pred: Path = typer.Argument(..., help="Prediction file (schema 
         config = EvaluateConfig(penetration=PenetrationConfig(pd_mode=pd_mode, siv_mode=siv_mode),
                                 objects_dir=objects, mano_dir=mano_dir, workers=workers,
                                 skip_invalid=skip_invalid, simulate=not no_sim, progress=not no_progress,
-                                siv_exact=siv_exact, preset=preset, sd_jitter=sd_jitter, seed=seed)
+                                siv_exact=siv_exact, preset=preset, sd_jitter=sd_jitter, seed=seed,
+                                sd_protocol=sd_protocol)
         doc = evaluate(pred, out, gt, config)
     except SchemaError as err:
         _fail([str(p) for p in err.problems])
@@ -136,7 +138,7 @@ def sd_cmd(pred: Path = typer.Argument(..., help="Prediction file (schema v1 .np
            workers: int = typer.Option(1, "--workers", min=1, help="Worker processes (a crash loses only its sample)."),
            scheduler: Optional[str] = typer.Option(None, "--scheduler", help="Dask scheduler address, e.g. tcp://host:8786."),
            objects: Optional[Path] = ObjectsOpt, mano_dir: Optional[Path] = ManoOpt,
-           protocol: str = typer.Option("obman", "--protocol", help="obman (cached coacd parts) | obman-vhacd (pybullet V-HACD, reference parameters)."),
+           protocol: str = typer.Option("obman", "--protocol", help="obman (cached coacd parts) | obman-vhacd (pybullet V-HACD, reference parameters) | obman-exact (obman_train step for step, V-HACD per sample: slow)."),
            hand_geometry: str = typer.Option("concave", "--hand-geometry", help="concave (protocol) | convex (screening: one hull per hand part)."),
            failure_value: Optional[float] = typer.Option(None, "--failure-value", help="SD in metres given to a failed sample (GraspTTA: 0.10); failures are still counted."),
            stable_threshold: float = typer.Option(2.0, "--stable-threshold", help="Cross-check: stable when SD < this, cm."),

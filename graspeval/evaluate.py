@@ -35,6 +35,7 @@ class EvaluateConfig:
     preset: str = "default"  # which metrics the report leads with (graspeval.report.presets)
     sd_jitter: int = 0  # K extra pybullet runs per sample with the scene translated (graspeval.physics.jitter)
     seed: int = 0  # the jitter offsets' seed
+    sd_protocol: str = "obman"  # SD protocol: obman | obman-vhacd | obman-exact (graspeval.physics.simulator)
 
 
 def _read(path: Path, config: EvaluateConfig) -> HandSet:
@@ -235,7 +236,8 @@ def evaluate(pred_path: str | Path, out_dir: str | Path, gt_path: str | Path | N
     elif simulator is None:  # the obman protocol with the MuJoCo cross-check (graspeval sd for options)
         from graspeval.physics.simulator import make_simulator
 
-        simulator = make_simulator(pred.hand_model, config.mano_dir, jitter=config.sd_jitter, seed=config.seed)
+        simulator = make_simulator(pred.hand_model, config.mano_dir, jitter=config.sd_jitter, seed=config.seed,
+                                   protocol=config.sd_protocol)
     if scope[0] == "full":
         faces, faces_closed, closed, topo = _closed_faces(pred, config.mano_dir)
     else:  # no penetration, contact or simulation: the mesh's faces are not needed

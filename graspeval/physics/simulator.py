@@ -22,7 +22,7 @@ __all__ = [
 ]
 
 ENGINES = ("pybullet", "mujoco")
-PROTOCOLS = ("obman", "obman-vhacd")
+PROTOCOLS = ("obman", "obman-vhacd", "obman-exact")
 STABLE_THRESHOLD_CM = 2.0  # PROTOCOLS.md: stable when SD < 2 cm
 SCREENING_NOTE = ("screening mode (--hand-geometry convex): the hand is one convex hull per hand part, not the "
                   "protocol's concave mesh; sd_cm is not comparable with published SD numbers. Its agreement with "
@@ -43,7 +43,11 @@ def _session(config: SimConfig):
 
 
 def _object_parts(model: Any, protocol: str, cache_dir: str | None) -> tuple[list, np.ndarray]:
-    """(convex parts, protocol COM = mean of the mesh vertices) of an ObjectModel, once per process."""
+    """(convex parts, protocol COM = mean of the mesh vertices) of an ObjectModel, once per process.
+
+    ``obman-exact`` decomposes per sample (``physics.obman_exact``); its cross-check uses the default parts.
+    """
+    protocol = "obman" if protocol == "obman-exact" else protocol
     key = (protocol, id(model))
     if key not in _PARTS:
         if protocol == "obman-vhacd":
@@ -96,6 +100,9 @@ class SDSimulator:
         if self.failure_value_m is not None and not (np.isfinite(self.failure_value_m) and self.failure_value_m >= 0):
             raise ValueError(f"failure_value: expected a finite value >= 0 in metres, got {self.failure_value_m}")
         jitter_offsets(self.jitter, self.seed, self.jitter_max_offset_m)  # raises ValueError naming the option
+        if self.protocol_name == "obman-exact" and self.screening:
+            raise ValueError("--protocol obman-exact: reproduces the reference's concave hand, expected "
+                             "--hand-geometry concave, got convex")
         if self.jitter and "pybullet" not in self.engines:
             raise ValueError("--sd-jitter: re-runs the pybullet protocol, expected 'pybullet' in --engines, "
                              f"got {','.join(self.engines)}")
@@ -117,6 +124,12 @@ class SDSimulator:
         doc["gravity_axis"] = list(doc["gravity_axis"])
         doc["mujoco_solref"], doc["mujoco_solimp"] = list(doc["mujoco_solref"]), list(doc["mujoco_solimp"])
         doc["mode"] = SCREENING_NOTE if self.screening else "protocol"
+        if self.protocol_name == "obman-exact":  # only then, so that the other protocols keep their record
+            from graspeval.physics.obman_exact import OBMAN_EXACT_NOTE
+            from graspeval.physics.vhacd import VhacdConfig
+
+            doc["obman_exact"] = {"note": OBMAN_EXACT_NOTE, "vhacd": VhacdConfig().to_dict(),
+                                  "cross_check_parts": "the default mode's committed coacd parts"}
         if self.jitter:  # only then, so that runs without jitter keep their protocol record
             doc["jitter"] = {"k": self.jitter, "max_offset_m": self.jitter_max_offset_m, "seed": self.seed,
                              "offsets_m": jitter_offsets(self.jitter, self.seed, self.jitter_max_offset_m).tolist(),
@@ -153,9 +166,17 @@ class SDSimulator:
         errors: list[str] = []
         convex = dataclasses.replace(self.config, hand_geometry="convex")
         runs = []
+
+        def protocol_run(hv: np.ndarray, pose: np.ndarray):
+            if self.protocol_name == "obman-exact":
+                from graspeval.physics.obman_exact import simulate_obman_exact
+
+                return simulate_obman_exact(hv, hand_faces, model.vertices, model.faces, pose, self.config)
+            return _session(self.config).simulate(hv, hand_faces, parts, pose, object_key=key, object_com=com,
+                                                  hand_labels=labels)
+
         if "pybullet" in self.engines:
-            runs.append(("sd_cm", "pybullet", lambda: _session(self.config).simulate(
-                *args, object_key=key, object_com=com, hand_labels=labels)))
+            runs.append(("sd_cm", "pybullet", lambda: protocol_run(hand_verts, object_pose)))
         if "mujoco" in self.engines:
             if not self.screening:
                 runs.append(("sd_convex_hand_cm", "pybullet convex hand", lambda: _session(convex).simulate(
@@ -168,11 +189,7 @@ class SDSimulator:
             except Exception as err:  # every failure is recorded per sample with its reason
                 errors.append(_reason(engine, err))
         if self.jitter and out["sd_cm"] is not None:
-            def rerun(hv: np.ndarray, pose: np.ndarray):
-                return _session(self.config).simulate(hv, hand_faces, parts, pose, object_key=key, object_com=com,
-                                                      hand_labels=labels)
-
-            out |= self._jitter(out["sd_cm"], rerun, hand_verts, object_pose, errors)
+            out |= self._jitter(out["sd_cm"], protocol_run, hand_verts, object_pose, errors)
         if self.screening and out["sd_cm"] is not None:
             out["sd_convex_hand_cm"] = out["sd_cm"]
         if out["sd_cm"] is None and "pybullet" in self.engines and self.failure_value_m is not None:

@@ -26,7 +26,7 @@ from graspeval.physics.decompose import (
     save_parts,
 )
 
-__all__ = ["VhacdConfig", "pybullet_version", "vhacd_cache_path", "vhacd_decompose", "vhacd_parts"]
+__all__ = ["VhacdConfig", "pybullet_version", "run_vhacd_file", "vhacd_cache_path", "vhacd_decompose", "vhacd_parts"]
 
 
 @dataclass(frozen=True)
@@ -79,6 +79,17 @@ def _quiet_stdout():
         os.close(saved)
 
 
+def run_vhacd_file(src: Path, dst: Path, log: Path, config: VhacdConfig = VhacdConfig()) -> None:
+    """``pybullet.vhacd`` on the OBJ file ``src``, writing the hulls to ``dst`` (may be ``src``: it is read first).
+
+    V-HACD's progress output (printed from C on file descriptor 1) is silenced.
+    """
+    import pybullet
+
+    with _quiet_stdout():
+        pybullet.vhacd(str(src), str(dst), str(log), **config.to_dict())
+
+
 def _read_obj_parts(path: Path) -> list[np.ndarray]:
     """Vertex sets (P, 3) of each ``o`` group of V-HACD's OBJ output (face indices are file-global)."""
     verts: list[list[float]] = []
@@ -105,16 +116,13 @@ def vhacd_decompose(vertices: np.ndarray, faces: np.ndarray, config: VhacdConfig
     vertices: (V, 3) float, metres. faces: (F, 3) int. Raises DecompositionError when V-HACD gives
     nothing usable.
     """
-    import pybullet
-
     v, f = _check_mesh(vertices, faces)
     with tempfile.TemporaryDirectory(prefix="graspeval-vhacd-") as tmp:
         src, dst, log = Path(tmp) / "in.obj", Path(tmp) / "out.obj", Path(tmp) / "log.txt"
         lines = [f"v {x!r} {y!r} {z!r}" for x, y, z in v.tolist()]
         lines += [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in f.tolist()]
         src.write_text("\n".join(lines) + "\n")
-        with _quiet_stdout():  # V-HACD prints its progress from C on file descriptor 1
-            pybullet.vhacd(str(src), str(dst), str(log), **config.to_dict())
+        run_vhacd_file(src, dst, log, config)
         if not dst.is_file():
             raise DecompositionError("pybullet.vhacd wrote no output")
         points = _read_obj_parts(dst)
