@@ -22,6 +22,8 @@ __all__ = [
     "check_sim_inputs",
     "object_com_model",
     "box_inertia_diag",
+    "compound_inertia_diag",
+    "BULLET_COMPOUND_AABB_MARGIN",
     "make_result",
 ]
 
@@ -96,7 +98,8 @@ class SimResult:
 
     sd_m: displacement of the object's centre of mass, metres.
     com_start, com_end: (3,) centre of mass, metres, camera frame.
-    orientation_end: (4,) final orientation quaternion (x, y, z, w), camera frame.
+    orientation_end: (4,) final orientation quaternion (x, y, z, w), camera frame; in pybullet the body starts
+    with identity orientation (its parts posed in camera axes), so there it is the rotation since the start.
     """
 
     engine: str
@@ -196,6 +199,23 @@ def box_inertia_diag(object_parts: list, com: np.ndarray, mass: float) -> np.nda
         sq = ext ** 2
         total += share / 12.0 * np.array([sq[1] + sq[2], sq[0] + sq[2], sq[0] + sq[1]])
     return total
+
+
+BULLET_COMPOUND_AABB_MARGIN = 0.002  # metres per side: pybullet's convex-hull margin plus the compound's, measured
+
+
+def compound_inertia_diag(vertices: np.ndarray, mass: float,
+                          margin: float = BULLET_COMPOUND_AABB_MARGIN) -> np.ndarray:
+    """(3,) inertia diagonal in kg m^2, body axes: Bullet's default for a compound of convex hulls.
+
+    btCompoundShape::calculateLocalInertia takes the box of the whole compound's AABB (every part's vertices
+    together, ``vertices`` (N, 3) metres in the body's axes), each side grown by ``margin``; no parallel-axis
+    term. The ``obman`` protocol's pybullet body gets this from Bullet itself (identity orientation: camera
+    axes); another engine that must simulate the same body can be given it.
+    """
+    ext = np.ptp(np.asarray(vertices, dtype=np.float64), axis=0) + 2.0 * margin
+    sq = ext ** 2
+    return mass / 12.0 * np.array([sq[1] + sq[2], sq[0] + sq[2], sq[0] + sq[1]])
 
 
 def make_result(engine: str, config: SimConfig, com_start: np.ndarray, com_end: np.ndarray,

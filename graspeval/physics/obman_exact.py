@@ -10,9 +10,10 @@ import numpy as np
 
 from graspeval.physics.config import ERR_MESH, MeshRejectedError, SimConfig, SimResult, check_sim_inputs, make_result
 from graspeval.physics.decompose import DecompositionError
+from graspeval.physics.objfile import write_obj_f
 from graspeval.physics.vhacd import VhacdConfig, run_vhacd_file
 
-__all__ = ["OBMAN_EXACT_NOTE", "simulate_obman_exact", "write_obj_f"]
+__all__ = ["OBMAN_EXACT_NOTE", "simulate_obman_exact"]
 
 OBMAN_EXACT_NOTE = (
     "obman-exact: obman_train mano_train/simulation/simulate.py run_simulation reproduced step for step: a fresh "
@@ -24,16 +25,6 @@ OBMAN_EXACT_NOTE = (
     "identity orientation and Bullet's default compound inertia (the box of the whole compound's AABB, camera axes); "
     "SD = |final base position - vertex mean|. The reference called the testVHACD executable; here pybullet.vhacd "
     "with the same parameters. Costs what the reference costs (V-HACD on every sample, about 1-3 s).")
-
-
-def write_obj_f(path: Path, verts: np.ndarray, faces: np.ndarray) -> None:
-    """An OBJ file as obman_train's ``save_obj`` writes it: vertices with ``%f`` (6 decimals), 1-based faces.
-
-    verts: (V, 3) float, metres. faces: (F, 3) int, 0-based.
-    """
-    lines = ["v %f %f %f" % (x, y, z) for x, y, z in np.asarray(verts).tolist()]
-    lines += ["f %d %d %d" % (a, b, c) for a, b, c in (np.asarray(faces) + 1).tolist()]
-    path.write_text("\n".join(lines) + "\n")
 
 
 def _shape(p, cid: int, **kwargs) -> int:

@@ -29,6 +29,18 @@ SCREENING_NOTE = ("screening mode (--hand-geometry convex): the hand is one conv
                   "the protocol on synthetic grasps: reports/benchmarks.md, 'SD convex-hand screening vs protocol' "
                   "(scripts/sd_convex_study.py)")
 
+SD_STUDY = "reports/benchmarks.md, section 'SD default vs obman-exact' (scripts/sd_exact_study.py)"
+# PROTOCOLS.md-style note per protocol, recorded in protocol.simulation.note and shown in the report
+SD_PROTOCOL_NOTES = {
+    "obman": ("obman (default): each object's committed coacd parts (hulls of at most 64 vertices), no decomposition "
+              "per sample; the body built as obman_train builds it ({body}). Per-sample SD differs from the "
+              "reference's because the reference decomposes the posed object with V-HACD on every sample; measured "
+              "agreement with obman-exact: " + SD_STUDY),
+    "obman-vhacd": ("obman-vhacd: pybullet V-HACD with the reference parameters, once per object in its model frame "
+                    "(cached), then the body built as in obman ({body})"),
+    "obman-exact": None,  # physics.obman_exact.OBMAN_EXACT_NOTE (imported only when used)
+}
+
 # Per worker process: one pybullet session per SimConfig, and each object's convex parts, loaded once.
 _SESSIONS: dict[SimConfig, Any] = {}
 _PARTS: dict[tuple[str, int], tuple[Any, list, np.ndarray]] = {}
@@ -124,12 +136,17 @@ class SDSimulator:
         doc["gravity_axis"] = list(doc["gravity_axis"])
         doc["mujoco_solref"], doc["mujoco_solimp"] = list(doc["mujoco_solref"]), list(doc["mujoco_solimp"])
         doc["mode"] = SCREENING_NOTE if self.screening else "protocol"
-        if self.protocol_name == "obman-exact":  # only then, so that the other protocols keep their record
+        if self.protocol_name == "obman-exact":
             from graspeval.physics.obman_exact import OBMAN_EXACT_NOTE
             from graspeval.physics.vhacd import VhacdConfig
 
-            doc["obman_exact"] = {"note": OBMAN_EXACT_NOTE, "vhacd": VhacdConfig().to_dict(),
+            doc["note"] = OBMAN_EXACT_NOTE
+            doc["obman_exact"] = {"vhacd": VhacdConfig().to_dict(),
                                   "cross_check_parts": "the default mode's committed coacd parts"}
+        else:
+            from graspeval.physics.pybullet_sd import OBJECT_BODY
+
+            doc["note"] = SD_PROTOCOL_NOTES[self.protocol_name].format(body=OBJECT_BODY)
         if self.jitter:  # only then, so that runs without jitter keep their protocol record
             doc["jitter"] = {"k": self.jitter, "max_offset_m": self.jitter_max_offset_m, "seed": self.seed,
                              "offsets_m": jitter_offsets(self.jitter, self.seed, self.jitter_max_offset_m).tolist(),

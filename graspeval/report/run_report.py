@@ -139,10 +139,12 @@ def _flatten(value: Any, prefix: str = "") -> list[tuple[str, str]]:
 
 
 def _protocol(run: RunData) -> list[Block]:
-    rows = tuple(_flatten(run.metrics.get("protocol") or {}))
+    rows = tuple(row for row in _flatten(run.metrics.get("protocol") or {}) if row[0] != "simulation.note")
     modes = run.metrics.get("penetration_modes") or {}
     lines = tuple(f"{kind}_mode {m['mode']}: reproduces {m.get('reproduces')}; artefact: {m.get('artefact')}"
                   for kind, m in modes.items() if m)
+    sd_note = ((run.metrics.get("protocol") or {}).get("simulation") or {}).get("note")
+    lines += (f"SD protocol {sd_note}",) if sd_note else ()
     return [Heading("Protocol"), Table(("parameter", "value"), rows, "protocol")] + ([Bullets(lines)] if lines else [])
 
 

@@ -1,8 +1,8 @@
 """Tests of the obman-exact mode against a re-implementation of obman_train's run_simulation written here.
 
 The re-implementation follows the reference's steps literally (its order of calls, its OBJ writer, V-HACD
-writing over its own input, the visual shapes it creates), so any shortcut graspeval takes (no visual
-shapes, a separate V-HACD output file, one setPhysicsEngineParameter per option) must not change a bit.
+writing over its own input, the visual shapes it creates), so the shortcuts graspeval takes (no visual
+shapes, V-HACD writing to a separate file, the hand's face list built once) must not change a bit.
 """
 
 from __future__ import annotations
@@ -15,9 +15,10 @@ import pytest
 import trimesh
 
 from graspeval.physics.config import SimConfig, free_fall_distance
-from graspeval.physics.obman_exact import simulate_obman_exact, write_obj_f
+from graspeval.physics.objfile import write_obj_f
+from graspeval.physics.obman_exact import simulate_obman_exact
 from graspeval.physics.pybullet_sd import PYBULLET_LINEAR_DAMPING
-from tests.graspeval.sd_samples import placements, write_placements
+from sd_samples import placements, write_placements
 
 
 def _reference_save_obj(filename, verts, faces):
@@ -126,9 +127,10 @@ def test_sd_run_in_obman_exact_mode(tmp_path):
     ids, verts, poses, _ = placements(2, seed=3, objects=("061_foam_brick",))
     pred = write_placements(tmp_path / "pred.npz", 2, seed=3, objects=("061_foam_brick",))
     doc = run_sd(pred, tmp_path / "run", SDRunConfig(protocol="obman-exact", engines=("pybullet",), progress=False,
-                                                    report=False, workers=1))
+                                                    workers=1))
     sim = doc["protocol"]["simulation"]
-    assert sim["name"] == "obman-exact" and "step for step" in sim["obman_exact"]["note"]
+    assert sim["name"] == "obman-exact" and "step for step" in sim["note"]
+    assert "SD protocol obman-exact: obman_train" in (tmp_path / "run" / "report.md").read_text()
     assert doc["n_sim_failed"] == 0
     _, faces, _, models = _demo_like(1)
     lines = (tmp_path / "run" / "per_sample.csv").read_text().splitlines()
@@ -137,3 +139,16 @@ def test_sd_run_in_obman_exact_mode(tmp_path):
     for sid, hv, pose in zip(ids, verts, poses):
         direct = 100 * simulate_obman_exact(hv, faces, models[0].vertices, models[0].faces, pose).sd_m
         assert got[str(sid)] == pytest.approx(direct, abs=1e-9)
+
+
+def test_cli_refuses_bad_protocol_options(tmp_path):
+    from typer.testing import CliRunner
+
+    from graspeval.cli import app
+
+    pred = write_placements(tmp_path / "pred.npz", 1, seed=3, objects=("061_foam_brick",))
+    runner = CliRunner()
+    for args in (["evaluate", pred, "--protocol", "nope"], ["sd", pred, "--protocol", "obman-exact",
+                                                            "--hand-geometry", "convex"]):
+        r = runner.invoke(app, [*map(str, args), "--out", str(tmp_path / "x"), "--no-progress"])
+        assert r.exit_code == 2 and "Traceback" not in r.output, (args, r.output)

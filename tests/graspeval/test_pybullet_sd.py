@@ -156,15 +156,64 @@ def test_openhand_and_real_object_apart_fall_freely():
         assert result.sd_m == pytest.approx(free_fall_distance(SimConfig(), k, k), abs=1e-4)
 
 
-def test_periodic_world_reset_keeps_results(monkeypatch):
-    import graspeval.physics.pybullet_sd as module
+def _reference_body_sd(hv, hf, parts, pose, com):
+    """obman_train's construction with ``parts`` as the V-HACD output: fresh client, OBJ files with %f read by
+    fileName, compound at the vertex mean with identity orientation, Bullet's own inertia."""
+    import tempfile
+    from pathlib import Path
 
-    hv, hf, _ = two_plates()
-    expected = simulate_pybullet(hv, hf, box_parts(), np.eye(4)).sd_m
-    monkeypatch.setattr(module, "RESET_AFTER_SHAPES", 1)
+    import pybullet as p
+
+    rot, com_cam = pose[:3, :3], pose[:3, :3] @ com + pose[:3, 3]
+    cid = p.connect(p.DIRECT)
+    with tempfile.TemporaryDirectory() as tmp:
+        hand_file, obj_file = Path(tmp) / "h.obj", Path(tmp) / "o.obj"
+        hand_file.write_text("".join("v %f %f %f\n" % tuple(v) for v in hv)
+                             + "".join("f %d %d %d\n" % tuple(f) for f in hf + 1))
+        lines, first = [], 1
+        for k, part in enumerate(parts):
+            lines += [f"o convex_{k}\n"] + ["v %f %f %f\n" % tuple(v) for v in (part.vertices - com) @ rot.T]
+            lines += ["f %d %d %d\n" % tuple(f) for f in part.faces + first]
+            first += len(part.vertices)
+        obj_file.write_text("".join(lines))
+        p.setPhysicsEngineParameter(enableFileCaching=0, numSolverIterations=150, fixedTimeStep=1 / 240,
+                                    physicsClientId=cid)
+        p.setGravity(0, 9.8, 0, physicsClientId=cid)
+        hand = p.createMultiBody(0, p.createCollisionShape(p.GEOM_MESH, fileName=str(hand_file),
+                                                           flags=p.GEOM_FORCE_CONCAVE_TRIMESH, physicsClientId=cid),
+                                 physicsClientId=cid)
+        p.changeDynamics(hand, -1, lateralFriction=3, restitution=0, physicsClientId=cid)
+        obj = p.createMultiBody(1, p.createCollisionShape(p.GEOM_MESH, fileName=str(obj_file), physicsClientId=cid),
+                                basePosition=com_cam.tolist(), physicsClientId=cid)
+        p.changeDynamics(obj, -1, lateralFriction=3, restitution=0.5, physicsClientId=cid)
+        inertia = np.array(p.getDynamicsInfo(obj, -1, physicsClientId=cid)[2])
+        for _ in range(35):
+            p.stepSimulation(physicsClientId=cid)
+        end = np.array(p.getBasePositionAndOrientation(obj, physicsClientId=cid)[0])
+    p.disconnect(physicsClientId=cid)
+    return float(np.linalg.norm(end - com_cam)), inertia
+
+
+def test_object_body_is_built_as_the_reference_builds_it():
+    from graspeval.physics.config import compound_inertia_diag
+
+    hv, hf, _ = two_plates(overlap=0.002)
+    v, f = _mesh((0.05, 0.03, 0.04), (0, 0, 0))
+    parts = [ConvexPart(v + [0.0, 0.0, 0.01], f), ConvexPart(0.5 * v + [0.0, 0.0, -0.02], f)]
+    pose = np.eye(4)
+    pose[:3, :3] = trimesh.transformations.rotation_matrix(0.5, [0.2, 1, 0.3])[:3, :3]
+    com = np.array([0.0, 0.001, 0.002])
+    expected, inertia = _reference_body_sd(hv, hf, parts, pose, com)
     with PybulletSession() as session:
-        runs = [session.simulate(hv, hf, box_parts(), np.eye(4), object_key="box").sd_m for _ in range(3)]
-    assert runs == [expected] * 3
+        runs = [session.simulate(hv, hf, parts, pose, object_key="o", object_com=com).sd_m for _ in range(2)]
+        session.simulate(*plate_below(), box_parts(), np.eye(4), object_key="box")
+        runs.append(session.simulate(hv, hf, parts, pose, object_key="o", object_com=com).sd_m)
+    assert runs == [expected] * 3  # the world is reset before each sample: history does not matter
+    # Bullet's compound inertia: the AABB of all parts in the camera axes (identity orientation), + 2 mm per side
+    cam = np.concatenate([np.round((p.vertices - com) @ pose[:3, :3].T, 6) for p in parts])
+    np.testing.assert_allclose(compound_inertia_diag(cam, 1.0), inertia, rtol=1e-5)
+    model_axes = np.concatenate([p.vertices - com for p in parts])
+    assert not np.allclose(compound_inertia_diag(model_axes, 1.0), inertia, rtol=1e-2)
 
 
 def test_zero_area_faces_are_no_surface():
