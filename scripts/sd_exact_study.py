@@ -1,14 +1,17 @@
 """The default SD mode (cached coacd parts) against obman-exact, and obman-exact against the reference's own code.
 
 Usage: python scripts/sd_exact_study.py --out DIR [--synthetic 504] [--seed 3] [--workers 2]
-           [--reference gt=REF_GT.json --reference pred_medium=REF_PRED.json] [--vhacd] [--write]
+           [--reference gt=REF_GT.json --reference pred_medium=REF_PRED.json] [--vhacd] [--translate-mm 1.5]
+           [--sets gt,pred_medium,synthetic] [--write]
 
 Runs ``graspeval sd --engines pybullet`` in ``--protocol obman`` (default) and ``--protocol obman-exact`` on the
 demo ground truth, demo pred_medium and ``--synthetic`` grasps synthesised without the SD rejection rule
 (scripts/sd_convex_study.py's generator, per-object files, resumable), each run into DIR/<set>/<protocol>
 (resumable). ``--vhacd`` adds ``obman-vhacd`` (V-HACD once per object in its model frame, cached): the same
 decomposition algorithm and parameters as obman-exact but not per pose, which separates "cached parts" from
-"coacd instead of V-HACD". ``--reference SET=JSON`` compares obman-exact with obman_train's own
+"coacd instead of V-HACD". ``--translate-mm D`` also runs both modes on the same file with the whole scene
+translated by D mm along (1, 1, 1)/sqrt(3): physics is translation-invariant, so that pair is each mode's
+own noise floor (for obman-exact only V-HACD's voxel grid moves). ``--reference SET=JSON`` compares obman-exact with obman_train's own
 ``run_simulation`` run on the same samples (JSON: sample_id -> {"sd_cm": ...}; the reference code is not in
 this repository: fetch hassony2/obman_train and call its run_simulation with process_sample's arguments,
 V-HACD through pybullet.vhacd). ``--write`` puts the table into reports/benchmarks.md
@@ -58,6 +61,19 @@ def _run(pred: Path, out: Path, protocol: str, workers: int) -> tuple[dict[str, 
     return _sd(out), time.perf_counter() - t0
 
 
+def translated_file(src: Path, dst: Path, offset_m: np.ndarray) -> Path:
+    """``src`` with every hand vertex and object pose translated by ``offset_m`` (3,) metres."""
+    from graspeval.io import read_hand_set, write_hand_set
+
+    hs = read_hand_set(src)
+    pose = hs.object_pose.astype(np.float64).copy()
+    pose[:, :3, 3] += offset_m
+    extra = {} if hs.hand_faces is None else {"hand_faces": hs.hand_faces}
+    return write_hand_set(dst, sample_id=hs.sample_id, hand_verts=(hs.hand_verts.astype(np.float64) + offset_m)
+                          .astype(np.float32), hand_model=hs.hand_model, object_id=hs.object_id,
+                          object_pose=pose.astype(np.float32), **extra)
+
+
 def _row(name: str, s: dict[str, float]) -> str:
     return (f"| {name} | {s['n']} | {100 * s['agreement']:.1f} % | {s['pearson_r']:.3f} | {s['mean_a_cm']:.3f} | "
             f"{s['mean_b_cm']:.3f} | {100 * s['mean_rel_diff']:+.1f} % | {s['median_abs_diff_cm']:.4f} |")
@@ -71,6 +87,7 @@ def main(argv=None) -> None:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--reference", action="append", default=[], help="SET=JSON of the reference's SD per sample")
     parser.add_argument("--vhacd", action="store_true", help="also obman-vhacd (per-object V-HACD, cached)")
+    parser.add_argument("--translate-mm", type=float, default=0.0, help="also run on the scene translated by this")
     parser.add_argument("--sets", default="gt,pred_medium,synthetic")
     parser.add_argument("--write", action="store_true", help="write the section of reports/benchmarks.md")
     args = parser.parse_args(argv)
@@ -94,6 +111,15 @@ def main(argv=None) -> None:
             runs[protocol], walls[protocol] = _run(files[name], args.out / name / protocol, protocol, args.workers)
             print(f"{name} {protocol}: {len(runs[protocol])} samples, {walls[protocol]:.0f} s", flush=True)
         entry = {"default_vs_exact": pair_stats(runs["obman-exact"], runs["obman"]), "wall_s": walls}
+        if args.translate_mm:
+            moved = translated_file(files[name], args.out / name / f"moved-{args.translate_mm:g}mm.npz",
+                                    np.full(3, args.translate_mm / 1000.0 / np.sqrt(3.0)))
+            for protocol in ("obman", "obman-exact"):
+                tag = f"{protocol}-moved"
+                runs[tag], walls[tag] = _run(moved, args.out / name / tag, protocol, args.workers)
+                print(f"{name} {tag}: {len(runs[tag])} samples, {walls[tag]:.0f} s", flush=True)
+            entry["exact_vs_moved"] = pair_stats(runs["obman-exact"], runs["obman-exact-moved"])
+            entry["default_vs_moved"] = pair_stats(runs["obman"], runs["obman-moved"])
         if args.vhacd:
             entry["vhacd_vs_exact"] = pair_stats(runs["obman-exact"], runs["obman-vhacd"])
         if name in refs:
@@ -122,7 +148,9 @@ def _markdown(results: dict, args, objects) -> str:
     pairs = (("exact_vs_reference", "reference (obman_train code) vs obman-exact"),
              ("default_vs_exact", "obman-exact vs default obman"),
              ("vhacd_vs_exact", "obman-exact vs obman-vhacd (per-object V-HACD, cached)"),
-             ("default_vs_reference", "reference vs default obman"))
+             ("default_vs_reference", "reference vs default obman"),
+             ("exact_vs_moved", "obman-exact vs obman-exact, scene translated (its noise floor)"),
+             ("default_vs_moved", "default vs default, scene translated (its noise floor)"))
     for name, entry in results.items():
         for key, label in pairs:
             if key in entry:
@@ -136,6 +164,7 @@ def _markdown(results: dict, args, objects) -> str:
                       for n, e in results.items())
     cmd = (f"`.venv/bin/python scripts/sd_exact_study.py --out DIR --synthetic {args.synthetic} --seed {args.seed} "
            f"--workers {args.workers}" + (" --vhacd" if args.vhacd else "")
+           + (f" --translate-mm {args.translate_mm:g}" if args.translate_mm else "")
            + "".join(f" --reference {k}=REF_{k}.json" for k in dict(i.split('=', 1) for i in args.reference))
            + " --write`")
     lines += ["", f"Synthetic grasps on {', '.join(objects)}; gravity along each grasp's own direction.",
