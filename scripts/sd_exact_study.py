@@ -79,6 +79,30 @@ def _row(name: str, s: dict[str, float]) -> str:
             f"{s['mean_b_cm']:.3f} | {100 * s['mean_rel_diff']:+.1f} % | {s['median_abs_diff_cm']:.4f} |")
 
 
+def _limits(results: dict, labels: dict) -> str:
+    """The reading of the table, with its numbers: what separates the cached default from obman-exact."""
+    out = []
+    for name, e in results.items():
+        parts = [f"default r {e['default_vs_exact']['pearson_r']:.2f}, mean "
+                 f"{100 * e['default_vs_exact']['mean_rel_diff']:+.1f} %"]
+        if "vhacd_vs_exact" in e:
+            parts.append(f"per-object cached V-HACD (the reference's algorithm and parameters, decomposed once in "
+                         f"the model frame) r {e['vhacd_vs_exact']['pearson_r']:.2f}, mean "
+                         f"{100 * e['vhacd_vs_exact']['mean_rel_diff']:+.1f} %")
+        if "exact_vs_moved" in e:
+            parts.append(f"obman-exact against itself with the scene translated r {e['exact_vs_moved']['pearson_r']:.2f}, "
+                         f"agreement {100 * e['exact_vs_moved']['agreement']:.1f} %; the default against itself "
+                         f"translated r {e['default_vs_moved']['pearson_r']:.2f}, agreement "
+                         f"{100 * e['default_vs_moved']['agreement']:.1f} %")
+        out.append(f"{labels[name]}: " + "; ".join(parts))
+    return ("; ".join(out) + ". The default and obman-exact simulate the same body and engine settings; what "
+            "differs is the hulls: coacd's follow the surface (within about 1.3 mm), the reference's V-HACD at "
+            "resolution 1000 (about 10 voxels per axis) is coarser and is made in each pose's axes. A cached mode "
+            "cannot be expected to agree with obman-exact better than obman-exact agrees with itself when the scene "
+            "is translated (only its voxel grid moves), and the cached V-HACD rows show that the reference's own algorithm and parameters, "
+            "decomposed once per object instead of per pose, do not close the per-sample gap either.")
+
+
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, required=True)
@@ -86,6 +110,7 @@ def main(argv=None) -> None:
     parser.add_argument("--seed", type=int, default=3)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--reference", action="append", default=[], help="SET=JSON of the reference's SD per sample")
+    parser.add_argument("--reference-commit", default="", help="obman_train commit the reference JSONs came from")
     parser.add_argument("--vhacd", action="store_true", help="also obman-vhacd (per-object V-HACD, cached)")
     parser.add_argument("--translate-mm", type=float, default=0.0, help="also run on the scene translated by this")
     parser.add_argument("--sets", default="gt,pred_medium,synthetic")
@@ -157,9 +182,15 @@ def _markdown(results: dict, args, objects) -> str:
                 lines.append(_row(f"{labels[name]}: {label}", entry[key]))
     exact = [(labels[n], e["exact_vs_reference"]) for n, e in results.items() if "exact_vs_reference" in e]
     if exact:
+        commit = f" at commit {args.reference_commit}" if args.reference_commit else ""
+        lines += ["", f"Reference: hassony2/obman_train{commit}, mano_train/simulation/simulate.py `run_simulation` "
+                  "(unmodified, fetched outside this repository) called per sample with process_sample's arguments; "
+                  "its testVHACD executable call replaced by pybullet.vhacd with the same parameters (the function's "
+                  "defaults); objects from assets/objects posed by each sample's object_pose, the open hand's faces."]
         lines += ["", "obman-exact against the reference's own code, per sample: "
                   + "; ".join(f"{n}: {100 * s['within_tol']:.1f} % of {s['n']} within {EXACT_TOL_CM:g} cm "
                               f"(max |diff| {s['max_abs_diff_cm']:.2g} cm)" for n, s in exact) + "."]
+    lines += ["", "What limits the default: " + _limits(results, labels)]
     walls = "; ".join(f"{labels[n]}: " + ", ".join(f"{p} {w:.0f} s" for p, w in e["wall_s"].items())
                       for n, e in results.items())
     cmd = (f"`.venv/bin/python scripts/sd_exact_study.py --out DIR --synthetic {args.synthetic} --seed {args.seed} "
@@ -168,7 +199,7 @@ def _markdown(results: dict, args, objects) -> str:
            + "".join(f" --reference {k}=REF_{k}.json" for k in dict(i.split('=', 1) for i in args.reference))
            + " --write`")
     lines += ["", f"Synthetic grasps on {', '.join(objects)}; gravity along each grasp's own direction.",
-              f"Command: {cmd} (resumable).", f"Wall time of the SD runs (shared cores): {walls}."]
+              f"Command: {cmd} (resumable).", f"Wall time of this invocation's SD runs (shared cores; 0 s: resumed complete): {walls}."]
     return "\n".join(lines) + "\n"
 
 
