@@ -91,6 +91,8 @@ def test_two_setting_sweep_gates_a_planted_worse_setting_and_resumes(tiny_inputs
         assert record["settings"]["max_steps"] == 4 and record["settings"]["region"] == "all"
     summary = (out / "summary.md").read_text()
     assert "| lr=1e-06 |" in summary and "| lr=30 |" in summary and "FAIL pd_mm:+50%: run lr=30" in summary
+    table = [line for line in summary.splitlines() if line.startswith("| lr=")]
+    assert table[0].endswith("| baseline | baseline | baseline |") and "baseline" not in table[1]
     rows = (out / "summary.csv").read_text().splitlines()
     assert len(rows) == 3 and rows[0].startswith("setting,lr,refine_s,steps_mean")
     assert (out / "compare" / "compare.html").is_file() and (out / "trajectories.png").stat().st_size > 5000

@@ -252,8 +252,10 @@ def _write_summary(out: Path, ordered: list[Setting], result: dict) -> None:
         return "n/a" if v is None else format(v, fmt)
 
     def ci(r, k):
-        if r[f"d_{k}"] is None:
+        if r["setting"] == ordered[0].label:
             return "baseline"
+        if r[f"d_{k}"] is None:
+            return "n/a"
         mark = "" if r[f"d_{k}_low"] <= 0 <= r[f"d_{k}_high"] else " *"
         return f"{r[f'd_{k}']:+.3f} [{r[f'd_{k}_low']:+.3f}, {r[f'd_{k}_high']:+.3f}]{mark}"
 
