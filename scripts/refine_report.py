@@ -2,7 +2,7 @@
 
 Usage: .venv/bin/python scripts/refine_report.py [--rgb2uv assets/models/rgb2uv_cpu.pt]
        [--graspvae assets/models/graspvae_cpu.pt] [--handonly assets/models/handonly_cpu.pt] [--data assets/demo]
-       [--setting lr=1e-2,max_steps=100,region=proximity] [--out reports/refine] [--work /tmp/refine_report]
+       [--setting lr=1e-2,max_steps=100,region=proximity,w_kl=1e-4] [--out reports/refine] [--work /tmp/refine_report]
        [--workers 2] [--samples 6]
 
 With the project's own commands: `uvmodel predict --save-maps` (RGB2UV), `uvmodel refine` with the Hand Only
@@ -48,7 +48,8 @@ def main() -> None:
     ap.add_argument("--graspvae", default="assets/models/graspvae_cpu.pt")
     ap.add_argument("--handonly", default="assets/models/handonly_cpu.pt")
     ap.add_argument("--data", type=Path, default=Path("assets/demo"))
-    ap.add_argument("--setting", default="lr=1e-2,max_steps=100,region=proximity")
+    # chosen on the validation split (reports/sweep/README.md): the lowest PD
+    ap.add_argument("--setting", default="lr=1e-2,max_steps=100,region=proximity,w_kl=1e-4")
     ap.add_argument("--out", type=Path, default=Path("reports/refine"))
     ap.add_argument("--work", type=Path, default=Path("/tmp/refine_report"))
     ap.add_argument("--workers", default="2")
@@ -130,6 +131,7 @@ def main() -> None:
             rel = ci["mean"] / metrics["RGB2UV"][k] * 100 if metrics["RGB2UV"].get(k) else float("nan")
             cells.append(f"{ci['mean']:+.3f} [{ci['low']:+.3f}, {ci['high']:+.3f}] ({rel:+.0f} %){star}")
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    lines += ["", "What these numbers say, against the issue's aims, and why: [findings.md](findings.md) (written by hand)."]
     lines += ["", "![RGB2UV, refined (Hand+Object) and Hand Only: camera and side views; red: hand vertices inside "
               "the object](before_after.png)", "", f"Samples shown: {', '.join(picks)} (the first "
               f"{args.samples // 2} changed most in PD by the refinement, then the first ids).", ""]
