@@ -326,7 +326,7 @@ def refine(
     tol: float = typer.Option(1e-6, "--tol", help="A sample stops when its loss changes by less than this."),
     max_steps: int = typer.Option(1000, "--max-steps", min=0, help="At most this many steps."),
     w_kl: float = typer.Option(1.0, "--w-kl"), w_pene: float = typer.Option(1.0, "--w-pene"),
-    optimizer: str = typer.Option("adam", "--optimizer", help="adam or sgd."),
+    optimizer: str = typer.Option("adam", "--optimizer", help="adam, sgd or lbfgs (then --lr 1 is usual)."),
     region: str = typer.Option("contact", "--region", help="Where the inside test runs: contact (the predicted "
                                "contact mask, the paper's), proximity (z_0's vertices within --proximity of the "
                                "object) or all."),

@@ -177,3 +177,27 @@ def test_refine_proximity_region(tmp_path):
     assert (step0(every)[:, 2] > 0).sum() >= 3  # samples penetrate: the equality can fail
     with pytest.raises(ValueError, match="region: expected one of contact, proximity, all"):
         RefineConfig(region="near")
+
+
+def test_refine_lbfgs_lowers_the_objective_and_keeps_stopped_samples(tmp_path):
+    from uvmodel.infer.refine import RefineConfig, load_vae, refine_batch
+    from uvmodel.train.commands import vae_datasets
+    from uvmodel.train.presets import vae_preset
+
+    run_train_vae("graspvae", DEMO, None, None, None, tmp_path / "g", "tiny", **quiet)
+    model, task, _ = load_vae(tmp_path / "g" / "best.pt")
+    ds, _ = vae_datasets(vae_preset("tiny", True), DEMO, None, None, None, 0.05, 0, task.mapper)
+    batch = torch.utils.data.default_collate([ds[i] for i in range(4)])
+    ids = list(batch["sample_id"])
+    res = refine_batch(model, task, batch, RefineConfig(optimizer="lbfgs", lr=1.0, max_steps=5, tol=0.0,
+                                                        region="all"), ids)
+    first = np.array([r[2] for r in res.trajectory if r[1] == 0])
+    last = np.array([r[2] for r in res.trajectory if r[1] == 5])
+    assert (last < first).all()  # every sample's objective fell (L_KL of z_0 = mu is > 0)
+    again = refine_batch(model, task, batch, RefineConfig(optimizer="lbfgs", lr=1.0, max_steps=5, tol=0.0,
+                                                          region="all"), ids)
+    assert np.array_equal(res.verts, again.verts)  # deterministic
+    still = refine_batch(model, task, batch, RefineConfig(optimizer="lbfgs", lr=1.0, max_steps=5, tol=1e9,
+                                                          region="all"), ids)
+    zero = refine_batch(model, task, batch, RefineConfig(max_steps=0), ids)
+    assert (still.steps == 1).all() and not np.allclose(still.verts, zero.verts)

@@ -13,7 +13,7 @@ import torch
 
 __all__ = ["OPTIMIZERS", "REGIONS", "RefineConfig", "RefineResult", "load_vae", "refine_batch", "run_refine"]
 
-OPTIMIZERS = ("adam", "sgd")
+OPTIMIZERS = ("adam", "sgd", "lbfgs")
 REGIONS = ("contact", "proximity", "all")
 
 
@@ -24,7 +24,8 @@ class RefineConfig:
 
     lr: learning rate. tol: a sample stops when its loss changes by less than this between two steps.
     max_steps: at most this many steps. w_kl, w_pene: weights of L_KL and L_pene (metres).
-    optimizer: "adam" or "sgd". region: where the inside test runs: "contact" (the paper: the vertices the
+    optimizer: "adam", "sgd" or "lbfgs" (torch's L-BFGS, one iteration with a strong-Wolfe line search per step,
+        on the sum of the active samples' losses; lr is its initial step, 1 is usual). region: where the inside test runs: "contact" (the paper: the vertices the
         predicted contact mask marks), "proximity" (ours: the vertices of z_0's mesh within ``proximity_m`` of
         the object's surface or inside it, fixed for the run - the dataset's contact rule applied to the
         starting hand, for when the contact head is weak) or "all".
@@ -115,7 +116,12 @@ def refine_batch(model, task, batch: dict, config: RefineConfig, sample_ids: lis
         with torch.no_grad():
             V = losses_of(z)[0]
         return RefineResult(V.double().cpu().numpy(), steps.cpu().numpy(), trajectory)
-    opt = (torch.optim.Adam([z], lr=config.lr) if config.optimizer == "adam" else torch.optim.SGD([z], lr=config.lr))
+    if config.optimizer == "lbfgs":
+        opt = torch.optim.LBFGS([z], lr=config.lr, max_iter=1, history_size=10, line_search_fn="strong_wolfe")
+    elif config.optimizer == "adam":
+        opt = torch.optim.Adam([z], lr=config.lr)
+    else:
+        opt = torch.optim.SGD([z], lr=config.lr)
     previous = None
     for step in range(config.max_steps + 1):
         V, kl, pene, deepest = losses_of(z)
@@ -130,7 +136,19 @@ def refine_batch(model, task, batch: dict, config: RefineConfig, sample_ids: lis
         opt.zero_grad(set_to_none=True)
         (total * active).sum().backward()  # a stopped sample gets no gradient: its z stays
         frozen = z.detach().clone()
-        opt.step()
+        if config.optimizer == "lbfgs":
+            mask = active.to(z.dtype)
+
+            def closure():
+                opt.zero_grad(set_to_none=True)
+                _, kl_c, pene_c, _ = losses_of(z)
+                value = ((config.w_kl * kl_c + config.w_pene * pene_c) * mask).sum()
+                value.backward()
+                return value
+
+            opt.step(closure)
+        else:
+            opt.step()
         with torch.no_grad():
             z[~active] = frozen[~active]  # Adam's momentum would move it otherwise
         steps += active.long()
