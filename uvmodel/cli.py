@@ -282,6 +282,54 @@ def train_handonly(
                noise, "all")
 
 
+@train_app.command("manocnn")
+def train_manocnn(
+    data: Path = typer.Option(..., "--data", help="Training dataset folder (`uvmodel synth --split train`)."),
+    val: Optional[Path] = typer.Option(None, "--val", help="Validation dataset folder (`uvmodel synth --split val`)."),
+    out: Path = typer.Option(..., "--out", help="Run folder: last.pt, best.pt, history.csv, curves.png."),
+    preset: str = typer.Option("cpu", "--preset", help="paper, cpu or tiny: the RGB2UV preset of that name's backbone, "
+                               "crop and loop options."),
+    hand_model: Optional[str] = typer.Option(None, "--hand-model", help="Hand layer: openhand-right, mano-right, ... "
+                                             "(default: the data's; mano-<side> with --mano-dir)."),
+    mano_dir: Optional[Path] = typer.Option(None, "--mano-dir", help="Folder with MANO_RIGHT.pkl / MANO_LEFT.pkl "
+                                            "(default: $UVGRASP_MANO_DIR)."),
+    epochs: Optional[int] = typer.Option(None, "--epochs", min=1, help="Override the preset's epochs."),
+    batch_size: Optional[int] = typer.Option(None, "--batch-size", min=1, help="Override the batch size (per process)."),
+    lr: Optional[float] = typer.Option(None, "--lr", min=0.0, help="Override the learning rate."),
+    device: str = typer.Option("cpu", "--device", help="cpu, cuda, cuda:1, ..."),
+    seed: int = typer.Option(0, "--seed", help="Seed of initialisation, shuffling and augmentation."),
+    workers: int = typer.Option(0, "--workers", min=0, help="DataLoader worker processes."),
+    root: Optional[str] = typer.Option(None, "--root", help="Root mode recorded for prediction: object (default) or gt."),
+    backbone_weights: Optional[Path] = typer.Option(None, "--backbone-weights",
+                                                    help="A torchvision ResNet state dict to start the encoder from."),
+    resume: bool = typer.Option(True, "--resume/--no-resume", help="Continue from OUT/last.pt when it exists."),
+) -> None:
+    """Train MANO CNN (the parametric baseline): hand layer parameters (6D rotations, shape, wrist) from the crop."""
+    from graspeval.assets.hands import KNOWN_HAND_MODELS
+    from uvmodel.train.checkpoint import CheckpointError
+    from uvmodel.train.commands import run_train_manocnn
+
+    for name, folder in (("--data", data), ("--val", val)):
+        if folder is not None and not (folder / "index.json").is_file():
+            _fail(f"{name}: {str(folder)!r} is not a dataset folder (no index.json)")
+    if hand_model is not None and hand_model not in KNOWN_HAND_MODELS:
+        _fail(f"--hand-model: expected one of {', '.join(KNOWN_HAND_MODELS)}, got {hand_model!r}")
+    if mano_dir is not None and not mano_dir.is_dir():
+        _fail(f"--mano-dir: {str(mano_dir)!r} is not a folder")
+    if backbone_weights is not None and not backbone_weights.is_file():
+        _fail(f"--backbone-weights: {str(backbone_weights)!r} is not a file")
+    if not resume and (out / "last.pt").exists():
+        _fail(f"--out: {str(out)!r} already holds a run (last.pt); use another folder or --resume")
+    try:
+        summary = run_train_manocnn(data, val, out, preset, hand_model=hand_model, mano_dir=mano_dir, epochs=epochs,
+                                    batch_size=batch_size, lr=lr, device=device, seed=seed, workers=workers, root=root,
+                                    backbone_weights=backbone_weights, log=lambda m: _err.print(m, highlight=False))
+    except (CheckpointError, ValueError) as exc:
+        _fail(str(exc))
+    _err.print(f"trained {summary.epochs_run} epochs ({summary.steps_run} steps, {summary.seconds:.0f} s); "
+               f"best validation score {summary.best_score:.3f}; {out}/best.pt", highlight=False)
+
+
 @app.command()
 def refine(
     vae: Path = typer.Option(..., "--vae", help="GraspVAE (Hand+Object) or Hand Only checkpoint."),
@@ -316,16 +364,61 @@ def refine(
 
 
 @app.command()
+def fit(
+    pred: Path = typer.Option(..., "--pred", help="RGB2UV's prediction file (`uvmodel predict`), schema v1."),
+    out: Path = typer.Option(..., "--out", help="Schema v1 file; fit.json and <stem>_params.npz go beside it."),
+    data: Optional[Path] = typer.Option(None, "--data", help="Dataset folder the prediction was made on (checked: "
+                                        "every sample must be in it; recorded)."),
+    adam_steps: int = typer.Option(200, "--adam-steps", min=0, help="Adam steps before L-BFGS."),
+    steps: int = typer.Option(100, "--steps", min=0, help="L-BFGS iterations after Adam."),
+    restarts: int = typer.Option(0, "--restarts", min=0, help="Extra perturbed starts per sample (best kept)."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the restarts' perturbations."),
+    w_prior: float = typer.Option(0.01, "--w-prior", min=0.0, help="Weight of the pose prior (mm^2 per unit)."),
+    w_limits: float = typer.Option(1000.0, "--w-limits", min=0.0, help="Weight of the joint limits (mm^2 per rad^2)."),
+    hand_model: Optional[str] = typer.Option(None, "--hand-model", help="Layer to fit (default: the prediction's "
+                                             "topology; mano-<side> with --mano-dir, fitted to the 21 joints)."),
+    mano_dir: Optional[Path] = typer.Option(None, "--mano-dir", help="Folder with MANO_RIGHT.pkl / MANO_LEFT.pkl."),
+    batch_size: int = typer.Option(32, "--batch-size", min=1),
+) -> None:
+    """MANO Fit: fit the hand layer's parameters to RGB2UV's predicted vertices (Adam, then L-BFGS; limits, prior)."""
+    from graspeval.assets.hands import KNOWN_HAND_MODELS
+    from graspeval.io.schema import SchemaError
+    from uvmodel.infer.fit import FitConfig, run_fit
+
+    if not pred.is_file():
+        _fail(f"--pred: {str(pred)!r} is not a file (`uvmodel predict` writes one)")
+    if out.suffix != ".npz":
+        _fail(f"--out: expected a file ending in .npz, got {str(out)!r}")
+    if data is not None and not (data / "index.json").is_file():
+        _fail(f"--data: {str(data)!r} is not a dataset folder (no index.json)")
+    if hand_model is not None and hand_model not in KNOWN_HAND_MODELS:
+        _fail(f"--hand-model: expected one of {', '.join(KNOWN_HAND_MODELS)}, got {hand_model!r}")
+    if mano_dir is not None and not mano_dir.is_dir():
+        _fail(f"--mano-dir: {str(mano_dir)!r} is not a folder")
+    try:
+        config = FitConfig(adam_steps=adam_steps, lbfgs_steps=steps, restarts=restarts, seed=seed, w_prior=w_prior,
+                           w_limits=w_limits)
+        path = run_fit(pred, out, config, data, batch_size, mano_dir, hand_model, _err)
+    except (SchemaError, ValueError) as exc:
+        _fail(str(exc))
+    _err.print(f"wrote {path}, {path.parent / 'fit.json'}, {path.with_name(path.stem + '_params.npz')}",
+               highlight=False)
+
+
+@app.command()
 def predict(
-    checkpoint: Path = typer.Option(..., "--checkpoint", help="RGB2UV checkpoint (best.pt, last.pt or assets/models/rgb2uv_cpu.pt)."),
+    checkpoint: Path = typer.Option(..., "--checkpoint", help="RGB2UV or MANO CNN checkpoint (best.pt, last.pt or assets/models/*.pt)."),
     data: Path = typer.Option(..., "--data", help="Dataset folder (e.g. assets/demo)."),
     out: Path = typer.Option(..., "--out", help="Schema v1 prediction file to write (pred.json is written beside it)."),
     save_maps: Optional[Path] = typer.Option(None, "--save-maps", help="Also keep P_hat, M_con and the texture map (npz)."),
     root: Optional[str] = typer.Option(None, "--root", help="object (wrist depth from the given object) or gt; default: the checkpoint's."),
     device: str = typer.Option("cpu", "--device", help="cpu, cuda, ..."),
     batch_size: int = typer.Option(16, "--batch-size", min=1),
+    mano_dir: Optional[Path] = typer.Option(None, "--mano-dir", help="MANO CNN trained on a user's MANO: the folder "
+                                            "with MANO_RIGHT.pkl (default: $UVGRASP_MANO_DIR)."),
 ) -> None:
-    """Predict hand meshes and contact from images with RGB2UV; writes a file `graspeval evaluate` scores."""
+    """Predict hand meshes and contact from images with RGB2UV (or meshes with MANO CNN); writes a file
+    `graspeval evaluate` scores."""
     from graspeval.io.schema import SchemaError
     from uvmodel.infer.predict import run_predict
     from uvmodel.train.checkpoint import CheckpointError
@@ -334,8 +427,10 @@ def predict(
         _fail(f"--data: {str(data)!r} is not a dataset folder (no index.json)")
     if out.suffix != ".npz":
         _fail(f"--out: expected a file ending in .npz, got {str(out)!r}")
+    if mano_dir is not None and not mano_dir.is_dir():
+        _fail(f"--mano-dir: {str(mano_dir)!r} is not a folder")
     try:
-        path = run_predict(checkpoint, data, out, save_maps, root, device, batch_size, _err)
+        path = run_predict(checkpoint, data, out, save_maps, root, device, batch_size, _err, mano_dir)
     except (CheckpointError, SchemaError, ValueError) as exc:
         _fail(str(exc))
     _err.print(f"wrote {path}" + (f" and {save_maps}" if save_maps else ""), highlight=False)

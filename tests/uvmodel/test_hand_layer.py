@@ -247,3 +247,15 @@ def test_layer_follows_to_dtype(toy):
     assert layer.dtype == torch.float64
     out = layer(torch.zeros(1, 16, 3, dtype=torch.float64))
     assert out.verts.dtype == torch.float64
+
+
+def test_forward_rotmat_equals_forward_with_rodrigues(layer64):
+    """The rotation-matrix entry (MANO CNN's 6D output) poses exactly as the axis-angle one; shapes are checked."""
+    pose = _random_pose(3, seed=5)
+    betas = torch.tensor(np.random.default_rng(1).normal(size=(3, layer64.n_shape)))
+    transl = torch.tensor([[0.1, -0.2, 0.5]] * 3, dtype=torch.float64)
+    ref = layer64(pose, betas, transl)
+    out = layer64.forward_rotmat(batch_rodrigues(pose.reshape(-1, 3)).view(3, 16, 3, 3), betas, transl)
+    assert torch.allclose(out.verts, ref.verts, atol=1e-12) and torch.allclose(out.joints, ref.joints, atol=1e-12)
+    with pytest.raises(ValueError, match=r"rotmat: expected shape \(B, 16, 3, 3\), got \(3, 16, 3\)"):
+        layer64.forward_rotmat(pose)

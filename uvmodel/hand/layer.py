@@ -9,7 +9,7 @@ import numpy as np
 import torch
 
 from graspeval.assets.hands import MANO_TO_FREIHAND, HandModelData, load_hand_model
-from uvmodel.hand.lbs import lbs, pca_to_axis_angle
+from uvmodel.hand.lbs import lbs, lbs_rotmat, pca_to_axis_angle
 
 __all__ = ["HandOutput", "HandLayer"]
 
@@ -109,15 +109,35 @@ class HandLayer(torch.nn.Module):
             HandOutput(verts (B, V, 3), joints (B, 21, 3) in the FreiHAND order), metres.
         """
         _check("axis_angle", axis_angle, ("B", N_JOINTS, 3), self.dtype)
-        batch = axis_angle.shape[0]
+        betas = self._checked_betas(betas, transl, axis_angle)
+        result = lbs(betas, axis_angle, self.v_template, self.shapedirs, self.posedirs,
+                     self.J_regressor, self.parents, self.lbs_weights)
+        return self._output(result.verts, result.joints, transl)
+
+    def forward_rotmat(self, rotmat: torch.Tensor, betas: torch.Tensor | None = None,
+                       transl: torch.Tensor | None = None) -> HandOutput:
+        """``forward`` with the joint rotations as matrices.
+
+        Args:
+            rotmat: (B, 16, 3, 3) float rotation matrices, MANO joint order (0 = global rotation).
+            betas, transl: as ``forward``.
+        """
+        _check("rotmat", rotmat, ("B", N_JOINTS, 3, 3), self.dtype)
+        betas = self._checked_betas(betas, transl, rotmat)
+        result = lbs_rotmat(betas, rotmat, self.v_template, self.shapedirs, self.posedirs,
+                            self.J_regressor, self.parents, self.lbs_weights)
+        return self._output(result.verts, result.joints, transl)
+
+    def _checked_betas(self, betas, transl, pose: torch.Tensor) -> torch.Tensor:
+        batch = pose.shape[0]
         if betas is None:
-            betas = axis_angle.new_zeros(batch, self.n_shape)
+            betas = pose.new_zeros(batch, self.n_shape)
         _check("betas", betas, (batch, self.n_shape), self.dtype)
         if transl is not None:
             _check("transl", transl, (batch, 3), self.dtype)
-        result = lbs(betas, axis_angle, self.v_template, self.shapedirs, self.posedirs,
-                     self.J_regressor, self.parents, self.lbs_weights)
-        verts, joints = result.verts, result.joints
+        return betas
+
+    def _output(self, verts: torch.Tensor, joints: torch.Tensor, transl: torch.Tensor | None) -> HandOutput:
         joints = torch.cat([joints, verts[:, self.tip_vertex_ids]], dim=1)[:, self.to_freihand]
         if transl is not None:
             verts = verts + transl[:, None]

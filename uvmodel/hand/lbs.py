@@ -20,6 +20,7 @@ __all__ = [
     "pose_features",
     "batch_rigid_transform",
     "lbs",
+    "lbs_rotmat",
     "pca_to_axis_angle",
 ]
 
@@ -170,9 +171,29 @@ def lbs(
         SkinningResult with verts (B, V, 3) and joints (B, J, 3) in metres (no translation).
     """
     batch, n_joints = axis_angle.shape[:2]
+    rotmats = batch_rodrigues(axis_angle.reshape(-1, 3)).view(batch, n_joints, 3, 3)
+    return lbs_rotmat(betas, rotmats, v_template, shapedirs, posedirs, J_regressor, parents, lbs_weights)
+
+
+def lbs_rotmat(
+    betas: torch.Tensor,
+    rotmats: torch.Tensor,
+    v_template: torch.Tensor,
+    shapedirs: torch.Tensor,
+    posedirs: torch.Tensor | None,
+    J_regressor: torch.Tensor,
+    parents: Sequence[int],
+    lbs_weights: torch.Tensor,
+) -> SkinningResult:
+    """``lbs`` with the local joint rotations given as matrices (a network's 6D output, no axis-angle).
+
+    Args:
+        rotmats: (B, J, 3, 3) float, local joint rotations (joint 0 = global rotation about the root joint).
+        the others: as ``lbs``.
+    """
+    batch = rotmats.shape[0]
     v_shaped = v_template + blend_shapes(betas, shapedirs)
     rest_joints = vertices2joints(J_regressor, v_shaped)
-    rotmats = batch_rodrigues(axis_angle.reshape(-1, 3)).view(batch, n_joints, 3, 3)
     v_posed = v_shaped
     if posedirs is not None:
         v_posed = v_shaped + (pose_features(rotmats) @ posedirs.T).view(batch, -1, 3)

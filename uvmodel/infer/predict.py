@@ -174,9 +174,20 @@ def write_prediction(out: Path, ids, objects, poses, pred: Prediction, hand_mode
 
 
 def run_predict(checkpoint: Path, data: Path, out: Path, maps: Path | None, root: str | None, device: str = "cpu",
-                batch_size: int = 16, console=None) -> Path:
-    """Body of `uvmodel predict`: checkpoint + synthetic dataset folder -> schema v1 file, pred.json, maps."""
+                batch_size: int = 16, console=None, mano_dir: Path | None = None) -> Path:
+    """Body of `uvmodel predict`: checkpoint + synthetic dataset folder -> schema v1 file, pred.json, maps.
+
+    A MANO CNN checkpoint goes to ``uvmodel.infer.predict_manocnn`` (no maps: it predicts parameters)."""
     from rich.progress import Progress
+
+    from uvmodel.train.checkpoint import load_checkpoint
+
+    if load_checkpoint(checkpoint).get("kind") == "manocnn":
+        from uvmodel.infer.predict_manocnn import run_predict_manocnn
+
+        if maps is not None:
+            raise ValueError("--save-maps: a MANO CNN checkpoint predicts hand parameters, not UV maps")
+        return run_predict_manocnn(checkpoint, data, out, root, device, batch_size, console, mano_dir)
 
     from graspeval.io.hashing import sha256_file
     from uvmodel.uv import DataConfig, HandObjectDataset, SynthReader

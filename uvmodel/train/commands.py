@@ -7,7 +7,8 @@ import shlex
 import sys
 from pathlib import Path
 
-__all__ = ["load_maps", "run_train_rgb2uv", "run_train_vae", "rgb2uv_datasets", "vae_datasets"]
+__all__ = ["hand_layer_for", "load_maps", "run_train_manocnn", "run_train_rgb2uv", "run_train_vae", "rgb2uv_datasets",
+           "vae_datasets"]
 
 
 def rgb2uv_datasets(net, augment, data: Path, val: Path | None, seed: int, mapper):
@@ -115,5 +116,65 @@ def run_train_vae(kind: str, data: Path, maps: Path | None, val: Path | None, va
             "command": "uvmodel " + " ".join(shlex.quote(a) for a in sys.argv[1:]), "kind": kind, "preset": p.name,
             "data": str(data), "maps": None if maps is None else str(maps), "val": None if val is None else str(val),
             "val_maps": None if val_maps is None else str(val_maps), "noise": noise}, indent=1) + "\n")
+    return train(task, train_set, val_set, p.train, out, progress=progress, log=log,
+                 stop_after_steps=stop_after_steps)
+
+
+def hand_layer_for(data_model: str, hand_model: str | None = None, mano_dir: Path | None = None):
+    """The float32 HandLayer a parametric baseline drives: ``hand_model`` when given, else MANO of the data's side
+    when ``mano_dir`` is given, else the data's own topology (the bundled open hand)."""
+    import torch
+
+    from uvmodel.hand import HandLayer
+
+    if hand_model is None:
+        side = data_model.rsplit("-", 1)[-1]
+        hand_model = f"mano-{side}" if mano_dir is not None else data_model
+    try:
+        return HandLayer(hand_model, mano_dir=mano_dir, dtype=torch.float32)
+    except FileNotFoundError as exc:
+        raise ValueError(str(exc)) from None
+
+
+def run_train_manocnn(data: Path, val: Path | None, out: Path, preset: str, *, hand_model: str | None = None,
+                      mano_dir: Path | None = None, epochs=None, batch_size=None, lr=None, device: str = "cpu",
+                      seed: int = 0, workers: int = 0, root: str | None = None, backbone_weights: Path | None = None,
+                      progress: bool = True, log=print, stop_after_steps: int | None = None):
+    """Train MANO CNN with the RGB2UV preset of the same name into ``out``; resumes from out/last.pt.
+
+    The hand layer: see ``hand_layer_for``. With a layer of another topology than the data's (a user's MANO on
+    the open-hand synthetic data), only the 21 joints are supervised (said in the log and the run's config).
+    """
+    import os
+
+    import torch
+
+    from graspeval.io.hashing import sha256_file
+    from uvmodel.train.loop import train
+    from uvmodel.train.manocnn_task import MANOCNNTask
+    from uvmodel.train.presets import manocnn_preset
+    from uvmodel.uv import SynthReader
+    from uvmodel.uv.mapper import UVMapper
+
+    data_model = SynthReader(data).hand_model
+    layer = hand_layer_for(data_model, hand_model, mano_dir)
+    p = manocnn_preset(preset, layer.n_shape, epochs=epochs, batch_size=batch_size, lr=lr, device=device, seed=seed,
+                       workers=workers, root=root)
+    task = MANOCNNTask(p.net, layer, data_model, preset=p.name, backbone_weights=backbone_weights)
+    train_set, val_set = rgb2uv_datasets(p.rgb2uv, p.augment, data, val, seed, UVMapper(data_model, p.rgb2uv.uv_resolution))
+    if val is None:
+        log("no --val: validating on the first 32 training samples (not a held-out score)")
+    if task.supervision == "joints":
+        log(f"hand layer {layer.name} has not the data's topology ({data_model}): training on the 21 joints only")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    source = Path(layer.data.source) if layer.data.source else None
+    if int(os.environ.get("RANK", 0)) == 0:
+        (out / "command.json").write_text(json.dumps({
+            "command": "uvmodel " + " ".join(shlex.quote(a) for a in sys.argv[1:]), "kind": "manocnn",
+            "preset": p.name, "data": str(data), "val": None if val is None else str(val), "torch": torch.__version__,
+            "hand_model": layer.name, "hand_model_file": None if source is None else str(source),
+            "hand_model_sha256": sha256_file(source) if source is not None and source.is_file() else None,
+            "backbone_weights": None if backbone_weights is None else str(backbone_weights)}, indent=1) + "\n")
     return train(task, train_set, val_set, p.train, out, progress=progress, log=log,
                  stop_after_steps=stop_after_steps)

@@ -12,8 +12,9 @@ from uvmodel.uv.augment import AugmentConfig
 
 if TYPE_CHECKING:
     from uvmodel.nets.graspvae import GraspVAEConfig
+    from uvmodel.nets.manocnn import MANOCNNConfig
 
-__all__ = ["PRESET_NAMES", "Preset", "VAEPreset", "rgb2uv_preset", "vae_preset"]
+__all__ = ["PRESET_NAMES", "MANOCNNPreset", "Preset", "VAEPreset", "manocnn_preset", "rgb2uv_preset", "vae_preset"]
 
 PRESET_NAMES = ("paper", "cpu", "tiny")
 
@@ -94,3 +95,27 @@ def vae_preset(name: str, conditioned: bool, **overrides) -> VAEPreset:
     p = presets[name]
     train = replace(p.train, **{k: v for k, v in overrides.items() if v is not None})
     return replace(p, train=train, net=replace(p.net, conditioned=conditioned))
+
+
+@dataclass(frozen=True)
+class MANOCNNPreset:
+    """A resolved MANO CNN preset: the network, the loop and the augmentation of the RGB2UV preset of the same
+    name (same backbone, crop, epochs, batch, learning rate), and that preset's RGB2UV options (its data
+    pipeline's UV resolution; the maps themselves are not used)."""
+
+    name: str
+    net: "MANOCNNConfig"
+    train: TrainConfig
+    augment: AugmentConfig | None
+    rgb2uv: RGB2UVConfig
+
+
+def manocnn_preset(name: str, n_shape: int, **overrides) -> MANOCNNPreset:
+    """The MANO CNN counterpart of ``rgb2uv_preset(name)``: its backbone, image size, root mode, loop options
+    and augmentation; ``n_shape`` is the hand layer's shape count. Overrides as ``rgb2uv_preset``."""
+    from uvmodel.nets.manocnn import MANOCNNConfig
+
+    p = rgb2uv_preset(name, **overrides)
+    hidden = 64 if name == "tiny" else 512
+    net = MANOCNNConfig(p.net.backbone, p.net.image_size, n_shape, hidden, p.net.root, p.net.root_scale_m)
+    return MANOCNNPreset(p.name, net, p.train, p.augment, p.net)
