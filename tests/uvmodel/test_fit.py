@@ -47,7 +47,7 @@ def test_joint_frames_limits_and_prior_by_hand(layer):
     assert np.allclose(np.einsum("jab,jcb->jac", frames, frames), np.eye(3), atol=1e-12)
     # a pure flexion of 0.5 rad about joint 1's flexion axis reads back as (0.5, 0, 0)
     aa = torch.zeros(1, 15, 3, dtype=torch.float64)
-    aa[0, 0] = 0.5 * torch.tensor(frames[0])
+    aa[0, 0] = 0.5 * torch.tensor(frames[0, 0])
     angles = anatomical_angles(aa, torch.tensor(frames))
     assert torch.allclose(angles[0, 0], torch.tensor([0.5, 0.0, 0.0], dtype=torch.float64))
     lo, hi = (torch.tensor(b) for b in JointLimits().bounds())
