@@ -17,7 +17,8 @@ from scipy.spatial.transform import Rotation
 
 from uvmodel.nets.manocnn import MANOCNN, MANOCNNConfig, MANOCNNOutput, hand_from_params, rot6d_to_rotmat
 from uvmodel.train.checkpoint import load_checkpoint
-from uvmodel.train.commands import hand_layer_for, rgb2uv_datasets
+from uvmodel.hand.layer import hand_layer_for
+from uvmodel.train.commands import rgb2uv_datasets
 from uvmodel.train.loop import TrainingInterrupted, train
 from uvmodel.train.manocnn_task import MANOCNNTask
 from uvmodel.train.presets import manocnn_preset, rgb2uv_preset

@@ -11,7 +11,7 @@ import torch
 from graspeval.assets.hands import MANO_TO_FREIHAND, HandModelData, load_hand_model
 from uvmodel.hand.lbs import lbs, lbs_rotmat, pca_to_axis_angle
 
-__all__ = ["HandOutput", "HandLayer"]
+__all__ = ["HandOutput", "HandLayer", "hand_layer_for"]
 
 N_JOINTS = 16
 
@@ -164,3 +164,15 @@ class HandLayer(torch.nn.Module):
             global_orient = pca.new_zeros(pca.shape[0], 3)
         _check("global_orient", global_orient, (pca.shape[0], 3), self.dtype)
         return torch.cat([global_orient[:, None], fingers], dim=1)
+
+
+def hand_layer_for(data_model: str, hand_model: str | None = None, mano_dir: str | Path | None = None) -> HandLayer:
+    """The float32 HandLayer a parametric baseline drives: ``hand_model`` when given, else MANO of the data's side
+    when ``mano_dir`` is given, else the data's own topology (the bundled open hand)."""
+    if hand_model is None:
+        side = data_model.rsplit("-", 1)[-1]
+        hand_model = f"mano-{side}" if mano_dir is not None else data_model
+    try:
+        return HandLayer(hand_model, mano_dir=mano_dir, dtype=torch.float32)
+    except FileNotFoundError as exc:
+        raise ValueError(str(exc)) from None

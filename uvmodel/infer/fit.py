@@ -268,7 +268,7 @@ def run_fit(pred: Path, out: Path, config: FitConfig = FitConfig(), data: Path |
 
     from graspeval.io.hashing import sha256_file
     from graspeval.io.schema import read_hand_set, write_hand_set
-    from uvmodel.train.commands import hand_layer_for
+    from uvmodel.hand.layer import hand_layer_for
 
     hs = read_hand_set(pred)
     if hs.hand_verts is None or hs.hand_model in (None, "custom"):

@@ -20,7 +20,7 @@ def load_manocnn(path: str | Path, device: str = "cpu", mano_dir: Path | None = 
     the user's files: ``mano_dir`` or UVGRASP_MANO_DIR)."""
     from uvmodel.nets.manocnn import MANOCNN, MANOCNNConfig
     from uvmodel.train.checkpoint import CheckpointError, load_checkpoint, model_from_checkpoint
-    from uvmodel.train.commands import hand_layer_for
+    from uvmodel.hand.layer import hand_layer_for
 
     ckpt = load_checkpoint(path, "manocnn")
     model = model_from_checkpoint(ckpt, path, MANOCNNConfig, MANOCNN, "MANO CNN")

@@ -7,7 +7,7 @@ import shlex
 import sys
 from pathlib import Path
 
-__all__ = ["hand_layer_for", "load_maps", "run_train_manocnn", "run_train_rgb2uv", "run_train_vae", "rgb2uv_datasets",
+__all__ = ["load_maps", "run_train_manocnn", "run_train_rgb2uv", "run_train_vae", "rgb2uv_datasets",
            "vae_datasets"]
 
 
@@ -120,22 +120,6 @@ def run_train_vae(kind: str, data: Path, maps: Path | None, val: Path | None, va
                  stop_after_steps=stop_after_steps)
 
 
-def hand_layer_for(data_model: str, hand_model: str | None = None, mano_dir: Path | None = None):
-    """The float32 HandLayer a parametric baseline drives: ``hand_model`` when given, else MANO of the data's side
-    when ``mano_dir`` is given, else the data's own topology (the bundled open hand)."""
-    import torch
-
-    from uvmodel.hand import HandLayer
-
-    if hand_model is None:
-        side = data_model.rsplit("-", 1)[-1]
-        hand_model = f"mano-{side}" if mano_dir is not None else data_model
-    try:
-        return HandLayer(hand_model, mano_dir=mano_dir, dtype=torch.float32)
-    except FileNotFoundError as exc:
-        raise ValueError(str(exc)) from None
-
-
 def run_train_manocnn(data: Path, val: Path | None, out: Path, preset: str, *, hand_model: str | None = None,
                       mano_dir: Path | None = None, epochs=None, batch_size=None, lr=None, device: str = "cpu",
                       seed: int = 0, workers: int = 0, root: str | None = None, backbone_weights: Path | None = None,
@@ -150,6 +134,7 @@ def run_train_manocnn(data: Path, val: Path | None, out: Path, preset: str, *, h
     import torch
 
     from graspeval.io.hashing import sha256_file
+    from uvmodel.hand.layer import hand_layer_for
     from uvmodel.train.loop import train
     from uvmodel.train.manocnn_task import MANOCNNTask
     from uvmodel.train.presets import manocnn_preset
