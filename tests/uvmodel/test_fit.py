@@ -150,3 +150,32 @@ def test_fit_cli_user_mistakes_exit_2_without_traceback(tmp_path):
     for args, message in cases:
         res = _cli(*args)
         assert res.returncode == 2 and message in res.stderr and "Traceback" not in res.stderr, (args, res.stderr)
+
+
+def test_a_users_mano_is_fitted_to_the_joints(tmp_path):
+    """Another topology than the prediction's (a user's MANO for open-hand meshes): the fit uses the 21 joints."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("dataset_fixtures", REPO / "tests/graspeval/dataset_fixtures.py")
+    fixtures = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(fixtures)
+    mano = fixtures.write_mano(tmp_path / "mano", sides=("right",))
+    pred = _few_samples(tmp_path, 1)
+    out = tmp_path / "fit.npz"
+    res = _cli("fit", "--pred", str(pred), "--out", str(out), "--mano-dir", str(mano), "--adam-steps", "30",
+               "--steps", "20")
+    assert res.returncode == 0, res.stderr[-2000:]
+    record = json.loads((tmp_path / "fit.json").read_text())
+    assert record["hand_model"] == "mano-right" and record["targets"].startswith("joints")
+    with np.load(out, allow_pickle=False) as f:
+        assert f["hand_verts"].shape == (1, 778, 3) and "contact" not in f.files
+
+
+def test_restarts_keep_the_best_start_per_sample(layer):
+    _, _, _, hand = _known_hands(layer, 2, seed=5)
+    config = FitConfig(adam_steps=20, lbfgs_steps=10, restarts=2, seed=1)
+    res = fit_hand(layer, hand.verts, config)
+    assert res.verts.shape == (2, 1646, 3) and res.axis_angle.shape == (2, 16, 3)
+    assert np.array_equal(fit_hand(layer, hand.verts, config).energy, res.energy)  # the seed fixes the starts
+    other = fit_hand(layer, hand.verts, FitConfig(adam_steps=20, lbfgs_steps=10, restarts=2, seed=2))
+    assert not np.array_equal(other.energy, res.energy)
