@@ -85,8 +85,9 @@ def main() -> None:
 
     result = compare_runs([load_run(p) for p in evals.values()], CompareConfig(names=tuple(evals)))
     write_compare(result, w / "compare")
-    for name in ("compare.md", "compare.json"):
-        (args.out / name).write_text((w / "compare" / name).read_text())
+    for name in ("compare.md", "compare.json"):  # run folders named as --work gave them, not this machine's paths
+        text = (w / "compare" / name).read_text().replace(str(w.resolve()), str(args.work))
+        (args.out / name).write_text(text)
     import shutil
 
     if (w / "compare" / "compare_files").is_dir():
