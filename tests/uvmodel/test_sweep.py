@@ -7,12 +7,11 @@ import json
 import os
 import subprocess
 import sys
-from dataclasses import asdict
 from pathlib import Path
 
 import pytest
-import torch
 
+from tiny_maps import write_tiny_maps
 from uvmodel.infer.refine import RefineConfig
 from uvmodel.infer.sweep import Setting, SweepError, parse_grid, parse_setting, run_sweep, settings_of
 
@@ -44,24 +43,13 @@ def test_grid_parsing_casts_by_option_type_and_names_mistakes():
 @pytest.fixture(scope="module")
 def tiny_inputs(tmp_path_factory):
     """A tiny GraspVAE and the maps of a tiny RGB2UV on 4 demo samples."""
-    from uvmodel.infer.predict import load_rgb2uv, predict_dataset, write_prediction
-    from uvmodel.nets.rgb2uv import RGB2UV
-    from uvmodel.train.checkpoint import save_checkpoint
+    import numpy as np
+
     from uvmodel.train.commands import run_train_vae
-    from uvmodel.train.presets import rgb2uv_preset
-    from uvmodel.uv import DataConfig, HandObjectDataset, SynthReader
 
     root = tmp_path_factory.mktemp("sweep_inputs")
     run_train_vae("graspvae", DEMO, None, None, None, root / "vae", "tiny", progress=False, log=lambda m: None)
-    net = rgb2uv_preset("tiny").net
-    torch.manual_seed(0)
-    save_checkpoint(root / "r.pt", kind="rgb2uv", config={"task": {"net": asdict(net)}},
-                    model=RGB2UV(net).state_dict())
-    rgb, _ = load_rgb2uv(root / "r.pt")
-    ds = HandObjectDataset(SynthReader(DEMO), DataConfig(image_size=64, uv_resolution=16, texture_target=False))
-    write_prediction(root / "p.npz", *predict_dataset(rgb, ds, "object", indices=range(4)), "openhand-right", {},
-                     maps=root / "maps.npz")
-    import numpy as np
+    write_tiny_maps(root, 4)
 
     with np.load(DEMO / "gt.npz", allow_pickle=False) as gt:  # the ground truth of the 4 predicted samples
         np.savez(root / "gt.npz", **{k: gt[k] if gt[k].ndim == 0 else gt[k][:4] for k in gt.files})

@@ -6,13 +6,13 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
-from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 
+from tiny_maps import write_tiny_maps
 from uvmodel.train.checkpoint import CheckpointError, load_checkpoint
 from uvmodel.train.commands import run_train_vae
 from uvmodel.train.loop import TrainingInterrupted
@@ -48,22 +48,7 @@ def test_resume_gives_the_same_weights_and_other_noise_is_refused(tmp_path):
 
 def test_training_on_rgb2uv_maps(tmp_path):
     """The paper's setting: the VAE reads RGB2UV's own predicted maps (`uvmodel predict --save-maps`)."""
-    from uvmodel.infer.predict import load_rgb2uv, predict_dataset, write_prediction
-    from uvmodel.nets.rgb2uv import RGB2UV
-    from uvmodel.train.checkpoint import save_checkpoint
-    from uvmodel.train.presets import rgb2uv_preset
-    from uvmodel.uv import DataConfig, HandObjectDataset, SynthReader
-
-    net = rgb2uv_preset("tiny").net
-    torch.manual_seed(0)
-    save_checkpoint(tmp_path / "r.pt", kind="rgb2uv", config={"task": {"net": asdict(net)}},
-                    model=RGB2UV(net).state_dict())
-    model, _ = load_rgb2uv(tmp_path / "r.pt")
-    ds = HandObjectDataset(SynthReader(DEMO), DataConfig(image_size=64, uv_resolution=16, texture_target=False))
-    ids, objs, poses, pred = predict_dataset(model, ds, "object", indices=range(12))
-    write_prediction(tmp_path / "p.npz", ids, objs, poses, pred, "openhand-right", {}, maps=tmp_path / "maps.npz")
-    # the maps decide the samples: the 12 predicted ones
-    sub = tmp_path / "maps.npz"
+    sub = write_tiny_maps(tmp_path, 12)  # the maps decide the samples: the 12 predicted ones
     summary = run_train_vae("graspvae", DEMO, sub, None, None, tmp_path / "run", "tiny", batch_size=2,
                             epochs=1, **quiet)
     assert summary.steps_run == 3  # tiny caps an epoch at 3 steps; 12 samples in batches of 2 would be 6
@@ -123,20 +108,7 @@ def test_refine_lowers_penetration_and_hand_only_decodes_without_steps(tmp_path)
     res = refine_batch(ho, ho_task, batch, RefineConfig(lr=0.05, max_steps=15), ids)
     assert (res.steps == 0).all() and res.trajectory == []
     env = {**os.environ, "PYTHONPATH": str(REPO)}
-    maps = tmp_path / "maps.npz"
-    from uvmodel.infer.predict import load_rgb2uv, predict_dataset, write_prediction
-    from uvmodel.nets.rgb2uv import RGB2UV
-    from uvmodel.train.checkpoint import save_checkpoint
-    from uvmodel.train.presets import rgb2uv_preset
-    from uvmodel.uv import DataConfig, HandObjectDataset, SynthReader
-
-    net = rgb2uv_preset("tiny").net
-    save_checkpoint(tmp_path / "r.pt", kind="rgb2uv", config={"task": {"net": asdict(net)}},
-                    model=RGB2UV(net).state_dict())
-    rgb, _ = load_rgb2uv(tmp_path / "r.pt")
-    hds = HandObjectDataset(SynthReader(DEMO), DataConfig(image_size=64, uv_resolution=16, texture_target=False))
-    write_prediction(tmp_path / "p.npz", *predict_dataset(rgb, hds, "object", indices=range(4)), "openhand-right", {},
-                     maps=maps)
+    maps = write_tiny_maps(tmp_path, 4)
     out = tmp_path / "ref" / "refined.npz"
     cmd = [sys.executable, "-m", "uvmodel", "refine", "--vae", str(tmp_path / "graspvae" / "best.pt"), "--maps",
            str(maps), "--data", str(DEMO), "--out", str(out), "--lr", "0.01", "--max-steps", "3", "--region", "all"]
