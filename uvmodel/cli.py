@@ -177,22 +177,31 @@ train_app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_excep
 app.add_typer(train_app, name="train")
 
 
+# the loop options of the image networks' trainings (RGB2UV, MANO CNN)
+_LOOP_OPTIONS = dict(
+    epochs=typer.Option(None, "--epochs", min=1, help="Override the preset's epochs."),
+    batch_size=typer.Option(None, "--batch-size", min=1, help="Override the batch size (per process)."),
+    lr=typer.Option(None, "--lr", min=0.0, help="Override the learning rate."),
+    device=typer.Option("cpu", "--device", help="cpu, cuda, cuda:1, ..."),
+    seed=typer.Option(0, "--seed", help="Seed of initialisation, shuffling and augmentation."),
+    workers=typer.Option(0, "--workers", min=0, help="DataLoader worker processes."),
+    root=typer.Option(None, "--root", help="Root mode recorded for prediction: object (default) or gt."),
+    backbone_weights=typer.Option(None, "--backbone-weights",
+                                  help="A torchvision ResNet state dict to start the encoder from."),
+    resume=typer.Option(True, "--resume/--no-resume", help="Continue from OUT/last.pt when it exists."),
+)
+
+
 @train_app.command("rgb2uv")
 def train_rgb2uv(
     data: Path = typer.Option(..., "--data", help="Training dataset folder (`uvmodel synth --split train`)."),
     val: Optional[Path] = typer.Option(None, "--val", help="Validation dataset folder (`uvmodel synth --split val`)."),
     out: Path = typer.Option(..., "--out", help="Run folder: last.pt, best.pt, history.csv, curves.png."),
     preset: str = typer.Option("cpu", "--preset", help="paper, cpu or tiny (uvmodel.train.presets)."),
-    epochs: Optional[int] = typer.Option(None, "--epochs", min=1, help="Override the preset's epochs."),
-    batch_size: Optional[int] = typer.Option(None, "--batch-size", min=1, help="Override the batch size (per process)."),
-    lr: Optional[float] = typer.Option(None, "--lr", min=0.0, help="Override the learning rate."),
-    device: str = typer.Option("cpu", "--device", help="cpu, cuda, cuda:1, ..."),
-    seed: int = typer.Option(0, "--seed", help="Seed of initialisation, shuffling and augmentation."),
-    workers: int = typer.Option(0, "--workers", min=0, help="DataLoader worker processes."),
-    root: Optional[str] = typer.Option(None, "--root", help="Root mode recorded for prediction: object (default) or gt."),
-    backbone_weights: Optional[Path] = typer.Option(None, "--backbone-weights",
-                                                    help="A torchvision ResNet state dict to start the encoder from."),
-    resume: bool = typer.Option(True, "--resume/--no-resume", help="Continue from OUT/last.pt when it exists."),
+    epochs: Optional[int] = _LOOP_OPTIONS["epochs"], batch_size: Optional[int] = _LOOP_OPTIONS["batch_size"],
+    lr: Optional[float] = _LOOP_OPTIONS["lr"], device: str = _LOOP_OPTIONS["device"], seed: int = _LOOP_OPTIONS["seed"],
+    workers: int = _LOOP_OPTIONS["workers"], root: Optional[str] = _LOOP_OPTIONS["root"],
+    backbone_weights: Optional[Path] = _LOOP_OPTIONS["backbone_weights"], resume: bool = _LOOP_OPTIONS["resume"],
     init: Optional[Path] = typer.Option(None, "--init", help="Start from this RGB2UV checkpoint's weights "
                                         "(fine-tuning; a fresh optimiser and schedule)."),
     contact_loss: Optional[str] = typer.Option(None, "--contact-loss",
@@ -327,16 +336,10 @@ def train_manocnn(
                                              "(default: the data's; mano-<side> with --mano-dir)."),
     mano_dir: Optional[Path] = typer.Option(None, "--mano-dir", help="Folder with MANO_RIGHT.pkl / MANO_LEFT.pkl "
                                             "(default: $UVGRASP_MANO_DIR)."),
-    epochs: Optional[int] = typer.Option(None, "--epochs", min=1, help="Override the preset's epochs."),
-    batch_size: Optional[int] = typer.Option(None, "--batch-size", min=1, help="Override the batch size (per process)."),
-    lr: Optional[float] = typer.Option(None, "--lr", min=0.0, help="Override the learning rate."),
-    device: str = typer.Option("cpu", "--device", help="cpu, cuda, cuda:1, ..."),
-    seed: int = typer.Option(0, "--seed", help="Seed of initialisation, shuffling and augmentation."),
-    workers: int = typer.Option(0, "--workers", min=0, help="DataLoader worker processes."),
-    root: Optional[str] = typer.Option(None, "--root", help="Root mode recorded for prediction: object (default) or gt."),
-    backbone_weights: Optional[Path] = typer.Option(None, "--backbone-weights",
-                                                    help="A torchvision ResNet state dict to start the encoder from."),
-    resume: bool = typer.Option(True, "--resume/--no-resume", help="Continue from OUT/last.pt when it exists."),
+    epochs: Optional[int] = _LOOP_OPTIONS["epochs"], batch_size: Optional[int] = _LOOP_OPTIONS["batch_size"],
+    lr: Optional[float] = _LOOP_OPTIONS["lr"], device: str = _LOOP_OPTIONS["device"], seed: int = _LOOP_OPTIONS["seed"],
+    workers: int = _LOOP_OPTIONS["workers"], root: Optional[str] = _LOOP_OPTIONS["root"],
+    backbone_weights: Optional[Path] = _LOOP_OPTIONS["backbone_weights"], resume: bool = _LOOP_OPTIONS["resume"],
 ) -> None:
     """Train MANO CNN (the parametric baseline): hand layer parameters (6D rotations, shape, wrist) from the crop."""
     from graspeval.assets.hands import KNOWN_HAND_MODELS
