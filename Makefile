@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 PYTEST_WORKERS ?= 2
 
-.PHONY: demo demo-eval test bench venv clean-venv assets
+.PHONY: demo test bench venv clean-venv assets
 
 venv: $(STAMP)
 
@@ -16,31 +16,22 @@ $(STAMP): pyproject.toml setup.py
 	$(PY) -m pip install -q -e '.[test]'
 	touch $(STAMP)
 
-# Demo split (assets/demo/README.md): gt.npz plus prediction files. Until gt.npz exists: gallery only.
+# Demo split (assets/demo/README.md): 105 synthetic test images with gt.npz and three noisy prediction files.
+# `make demo`: the gallery, then the whole pipeline on the committed checkpoints (assets/models):
+# RGB2UV prediction, Hand+Object refinement and the Hand Only decode, MANO CNN and MANO Fit, `graspeval evaluate`
+# of every row (simulation and MuJoCo cross-check included), the noisy predictions as reference rows, `graspeval
+# compare` and the table (reports/table/table.md, committed: a rerun gives the same file). Resumable.
 DEMO ?= assets/demo
-DEMO_OUT ?= reports/demo
-DEMO_WORKERS ?= 2
-GRASPEVAL := $(VENV)/bin/graspeval
+TABLE_OUT ?= reports/table
+DEMO_JOBS ?= 2
 
 demo: $(STAMP)
 	$(VENV)/bin/uvmodel gallery --out reports/assets
-	@if [ -f $(DEMO)/gt.npz ]; then $(MAKE) --no-print-directory demo-eval; \
-	else echo "make demo: no $(DEMO)/gt.npz yet; evaluation skipped (gallery only)"; fi
-
-# Evaluates the ground truth itself and every other schema-v1 file in $(DEMO) against gt.npz into
-# $(DEMO_OUT)/<file stem>/, then compares them with the ground truth as baseline into $(DEMO_OUT)/compare/.
-# The simulation runs when graspeval has it (evaluate records when it does not).
-demo-eval: $(STAMP)
-	rm -rf $(DEMO_OUT)
-	set -e; runs="$(DEMO_OUT)/gt"; \
-	$(GRASPEVAL) evaluate $(DEMO)/gt.npz --gt $(DEMO)/gt.npz --out $(DEMO_OUT)/gt --workers $(DEMO_WORKERS) --no-progress; \
-	for p in $(DEMO)/*.npz; do \
-	  n=$$(basename $$p .npz); [ "$$n" = gt ] && continue; \
-	  if ! $(GRASPEVAL) validate $$p > /dev/null 2>&1; then echo "make demo: skipping $$p (not a schema v1 hand file)"; continue; fi; \
-	  $(GRASPEVAL) evaluate $$p --gt $(DEMO)/gt.npz --out $(DEMO_OUT)/$$n --workers $(DEMO_WORKERS) --no-progress; \
-	  runs="$$runs $(DEMO_OUT)/$$n"; \
-	done; \
-	$(GRASPEVAL) compare $$runs --baseline $(DEMO_OUT)/gt --out $(DEMO_OUT)/compare
+	$(VENV)/bin/uvmodel benchmark --data $(DEMO) --models assets/models --out $(TABLE_OUT) --jobs $(DEMO_JOBS) \
+	  --extra pred_small=$(DEMO)/pred_small.npz --extra pred_medium=$(DEMO)/pred_medium.npz \
+	  --extra pred_large=$(DEMO)/pred_large.npz
+	@echo "make demo: table $(TABLE_OUT)/table.md; per-row reports $(TABLE_OUT)/evals/<row>/report.html;" \
+	  "comparison $(TABLE_OUT)/compare/compare.html; gallery reports/assets/index.html"
 
 test: $(STAMP)
 	$(PY) -m pytest -q -n $(PYTEST_WORKERS) tests

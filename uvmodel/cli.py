@@ -528,6 +528,68 @@ def predict(
     _err.print(f"wrote {path}" + (f" and {save_maps}" if save_maps else ""), highlight=False)
 
 
+@app.command()
+def benchmark(
+    data: Path = typer.Option(..., "--data", help="Test split: a `uvmodel synth` folder with gt.npz (e.g. assets/demo)."),
+    models: Optional[Path] = typer.Option(None, "--models", help="Folder of the checkpoints: rgb2uv, manocnn, "
+                                          "graspvae, handonly as <kind>_<preset>.pt (e.g. assets/models)."),
+    out: Path = typer.Option(..., "--out", help="Benchmark folder (resumable): table.md, table.json, table.csv, "
+                             "table.png; rows/, evals/, compare/."),
+    extra: Optional[list[str]] = typer.Option(None, "--extra", help="NAME=FILE: a reference row (schema v1 "
+                                              "predictions on the same samples). Repeatable."),
+    refine: str = typer.Option(None, "--refine", help="Hand+Object's `uvmodel refine` options, NAME=V,... "
+                               "(default: the table's setting, uvmodel.infer.benchmark.TABLE_REFINE)."),
+    fit: str = typer.Option("", "--fit", help="MANO Fit's options, NAME=V,... (adam_steps, lbfgs_steps, w_prior, "
+                            "...; default: `uvmodel fit`'s)."),
+    n: Optional[int] = typer.Option(None, "--n", min=2, help="Only the first N samples of --data."),
+    jobs: int = typer.Option(2, "--jobs", min=1, help="Steps run at once (processes)."),
+    workers: int = typer.Option(2, "--workers", min=1, help="graspeval evaluate's processes (with --jobs 1)."),
+    no_sim: bool = typer.Option(False, "--no-sim", help="Skip the simulation (no SD columns)."),
+    n_boot: int = typer.Option(1000, "--n-boot", min=1, help="Bootstrap resamples of every interval."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the bootstrap and of any training."),
+    batch_size: int = typer.Option(32, "--batch-size", min=1),
+    preset: str = typer.Option("cpu", "--preset", help="Which checkpoints of --models (<kind>_<preset>.pt), or "
+                               "the preset --train trains with (paper, cpu, tiny)."),
+    train: bool = typer.Option(False, "--train", help="Retrain all four models from scratch with --preset on "
+                               "--train-data first (RGB2UV, its maps, GraspVAE, Hand Only, MANO CNN)."),
+    train_data: Optional[Path] = typer.Option(None, "--train-data", help="--train: the training split."),
+    val_data: Optional[Path] = typer.Option(None, "--val-data", help="--train: the validation split."),
+    epochs: Optional[int] = typer.Option(None, "--epochs", min=1, help="--train: override the preset's epochs."),
+) -> None:
+    """The paper's Table 1 on a test split: every method predicted, refined or fitted, each row scored by
+    `graspeval evaluate` and compared by `graspeval compare`; writes table.md with the paper's DexYCB rows beside."""
+    from graspeval.io.schema import SchemaError
+    from graspeval.report.compare import RunMismatchError
+    from graspeval.runner.store import StoreMismatchError
+    from uvmodel.infer.benchmark import TABLE_REFINE, BenchmarkConfig, BenchmarkError, run_benchmark
+    from uvmodel.train.checkpoint import CheckpointError
+
+    if models is not None and not models.is_dir():
+        _fail(f"--models: {str(models)!r} is not a folder")
+    if not train and (train_data or val_data or epochs):
+        _fail("--train-data, --val-data, --epochs: only with --train")
+    pairs = {}
+    for item in extra or []:
+        name, sep, path = item.partition("=")
+        if not sep or not name or not path:
+            _fail(f"--extra {item!r}: expected NAME=FILE, e.g. noisy=assets/demo/pred_medium.npz")
+        if name in pairs:
+            _fail(f"--extra {item!r}: row {name!r} is given twice")
+        pairs[name] = Path(path)
+    try:
+        config = BenchmarkConfig(refine=TABLE_REFINE if refine is None else refine, fit=fit, n=n, jobs=jobs,
+                                 workers=workers, simulate=not no_sim, n_boot=n_boot, seed=seed,
+                                 batch_size=batch_size, preset=preset, train=train,
+                                 train_data=None if train_data is None else str(train_data),
+                                 val_data=None if val_data is None else str(val_data), epochs=epochs)
+        run_benchmark(data, models, out, config, extra=pairs, log=lambda m: _err.print(m, highlight=False,
+                                                                                      markup=False))
+    except (BenchmarkError, CheckpointError, SchemaError, RunMismatchError, StoreMismatchError, ValueError) as exc:
+        _fail(str(exc))
+    _err.print(f"wrote {out / 'table.md'} (and table.json, table.csv, table.png); reports: "
+               f"{out / 'evals'}/<row>/report.html, {out / 'compare' / 'compare.html'}", highlight=False)
+
+
 TORCH_MODULES = ("torch", "torchvision", "kornia")  # what `pip install 'uvgrasp[torch]'` adds
 ERR_NO_TORCH = "error: this uvmodel command needs {module}, which is not installed: pip install 'uvgrasp[torch]'"
 

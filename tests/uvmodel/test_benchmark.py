@@ -1,0 +1,181 @@
+"""`uvmodel benchmark`: option parsing, the checkpoints' folder, and the whole table on a handful of demo samples
+with tiny models trained from scratch (`--train --preset tiny`: RGB2UV, its maps, GraspVAE, Hand Only and the
+MANO CNN baseline), the simulation included; resume, refused folders and the CLI's user mistakes."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from uvmodel.infer.benchmark import (BenchmarkConfig, BenchmarkError, ROWS, find_models, parse_options,
+                                     pattern_checks, run_benchmark)
+from uvmodel.infer.fit import FitConfig
+from uvmodel.infer.refine import RefineConfig
+
+DEMO = Path("assets/demo")
+REPO = Path(__file__).resolve().parents[2]
+
+
+def test_options_parse_by_field_type_and_name_mistakes():
+    c = parse_options("lr=1e-2, max_steps=100,region=proximity", RefineConfig, "--refine")
+    assert (c.lr, c.max_steps, c.region) == (1e-2, 100, "proximity") and isinstance(c.max_steps, int)
+    assert parse_options("", FitConfig, "--fit") == FitConfig()
+    for text, match in (("speed=1", "unknown option 'speed'"), ("lr", "NAME=VALUE"), ("lr=fast", "not a float"),
+                        ("max_steps=1.5", "not a int"), ("lr=inf", "not finite"), ("region=nowhere", "region")):
+        with pytest.raises(BenchmarkError, match=match):
+            parse_options(text, RefineConfig, "--refine")
+    with pytest.raises(BenchmarkError, match="unknown option 'limits'"):  # not a plain number or string
+        parse_options("limits=1", FitConfig, "--fit")
+
+
+def test_models_folder_needs_one_checkpoint_per_model(tmp_path):
+    found = find_models(Path("assets/models"), "cpu")
+    assert sorted(found) == ["graspvae", "handonly", "manocnn", "rgb2uv"]
+    assert found["rgb2uv"].name == "rgb2uv_cpu.pt"
+    (tmp_path / "rgb2uv.pt").write_bytes(b"x")
+    (tmp_path / "manocnn").mkdir()
+    (tmp_path / "manocnn" / "best.pt").write_bytes(b"x")
+    with pytest.raises(BenchmarkError, match=r"has no graspvae_tiny\.pt, handonly_tiny\.pt"):
+        find_models(tmp_path, "tiny")
+
+
+def test_pattern_checks_follow_the_paired_intervals():
+    """A claim holds exactly when its interval lies on the claimed side of 0; n.s. and the wrong side do not."""
+    def ci(low, high):
+        return {"mean": (low + high) / 2, "low": low, "high": high, "rel": -0.1}
+    keys = ("mpjpe_cm", "mpvpe_cm", "pd_mm", "siv_cm3", "sd_cm")
+    pairs = {p: {k: ci(-2.0, -1.0) for k in keys} for p in
+             ("rgb2uv-handonly", "rgb2uv-handobject", "manocnn-rgb2uv", "manofit-rgb2uv", "manocnn-handonly",
+              "manofit-handonly")}
+    pairs["rgb2uv-handonly"]["mpjpe_cm"] = ci(-0.5, 0.5)   # n.s.: does not hold
+    pairs["rgb2uv-handobject"]["mpjpe_cm"] = ci(0.1, 0.3)  # higher: the claimed trade
+    pairs["manofit-rgb2uv"]["pd_mm"] = ci(1.0, 2.0)        # the wrong side
+    doc = {"paired": pairs, "rows": [{"row": "rgb2uv", "cells": {"contact_iou": {"value": 0.7}}}]}
+    checks = {(c["pair"], c["metric"]): c for c in pattern_checks(doc)}
+    assert checks[("rgb2uv-handonly", "mpjpe_cm")]["holds"] is False
+    assert checks[("rgb2uv-handonly", "mpjpe_cm")]["reason"]
+    assert checks[("rgb2uv-handonly", "mpvpe_cm")]["holds"] is True
+    assert checks[("rgb2uv-handobject", "mpjpe_cm")]["holds"] is True      # costs accuracy, as claimed
+    assert checks[("rgb2uv-handobject", "mpvpe_cm")]["holds"] is False     # lower: not the claimed trade
+    assert checks[("rgb2uv-handobject", "pd_mm")]["holds"] is True
+    assert checks[("manofit-rgb2uv", "pd_mm")]["observed"] == "higher" and not checks[("manofit-rgb2uv", "pd_mm")]["holds"]
+    assert checks[("rgb2uv", "contact_iou")]["holds"] is True
+    assert checks[("manocnn-rgb2uv", "sd_cm")]["paper"] == "-20 %"  # 3.28 vs 4.08 in PAPER.md
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory, isolated_cache):
+    """The whole benchmark, models trained from scratch with the tiny preset on 8 demo samples, scored on 4."""
+    from uvmodel.infer.benchmark import _subset
+
+    root = tmp_path_factory.mktemp("bench")
+    train, _ = _subset(DEMO, DEMO / "gt.npz", root / "train_split", 8)
+    config = BenchmarkConfig(n=4, train=True, preset="tiny", epochs=1, train_data=str(train), n_boot=200,
+                             fit="adam_steps=20,lbfgs_steps=5", refine="lr=1e-2,max_steps=3,region=proximity,w_kl=1e-4")
+    extra = {"noisy": DEMO / "pred_large.npz"}
+    lines = []
+    doc = run_benchmark(DEMO, None, root / "out", config, extra=extra, log=lines.append)
+    return root / "out", config, extra, doc
+
+
+def test_tiny_benchmark_writes_every_row_from_graspeval(tiny_run):
+    out, config, extra, doc = tiny_run
+    names = [r["row"] for r in doc["rows"]]
+    assert names == [r.key for r in ROWS] + ["noisy"]
+    for name in names:  # each row is graspeval's own run: the table's value is its metrics.json value
+        metrics = json.loads((out / "evals" / name / "metrics.json").read_text())
+        row = next(r for r in doc["rows"] if r["row"] == name)
+        assert metrics["n_samples"] == 4 and row["n_samples"] == 4
+        for key in ("mpjpe_cm", "pd_mm", "sd_cm", "sd_mujoco_cm"):
+            assert row["cells"][key]["value"] == metrics[key]
+        ci = row["cells"]["pd_mm"]["ci"]
+        assert ci["low"] <= metrics["pd_mm"] <= ci["high"]
+        assert (out / "evals" / name / "report.html").is_file()
+    gt = next(r for r in doc["rows"] if r["row"] == "gt")
+    assert gt["cells"]["mpjpe_cm"]["value"] == 0 and gt["cells"]["contact_iou"]["value"] == 1
+    assert gt["paper_dexycb"]["pd_mm"] == 4.58
+    # the trained models are the tiny preset's, and MANO CNN's hands come from its own network
+    for kind in ("rgb2uv", "manocnn", "graspvae", "handonly"):
+        assert (out / "train" / kind / "best.pt").is_file()
+    pred = json.loads((out / "rows" / "manocnn" / "pred.json").read_text())
+    assert pred["checkpoint"].endswith("train/manocnn/best.pt")
+    # the paired differences are graspeval compare's: same bootstrap, same samples
+    compare = json.loads((out / "compare" / "compare.json").read_text())
+    assert compare["baseline"] == "rgb2uv"
+    assert compare["paired"]["handobject"]["pd_mm"]["mean"] == pytest.approx(doc["paired"]["rgb2uv-handobject"]["pd_mm"]["mean"])
+    md = (out / "table.md").read_text()
+    assert "paper, DexYCB" in md and "another dataset" in md and "Does the paper's pattern hold here?" in md
+    assert str(out) not in md and str(Path.cwd()) not in md  # no machine paths in a committed table
+    assert (out / "table.png").stat().st_size > 10_000
+    csv_rows = (out / "table.csv").read_text().splitlines()
+    assert csv_rows[0].startswith("row,source,mpjpe_cm") and len(csv_rows) == 1 + 7 + 6
+
+
+def test_rerun_keeps_every_step_and_other_settings_are_refused(tiny_run):
+    out, config, extra, doc = tiny_run
+    stamp = {p: p.stat().st_mtime_ns for p in (out / "rows").glob("*/pred.npz")}
+    lines = []
+    again = run_benchmark(DEMO, None, out, config, extra=extra, log=lines.append)
+    assert all("done before, kept" in line for line in lines) and len(lines) == 5 + 5 + 7
+    assert {p: p.stat().st_mtime_ns for p in (out / "rows").glob("*/pred.npz")} == stamp
+    strip = lambda d: {k: v for k, v in d.items() if k != "seconds"}  # noqa: E731
+    assert json.dumps(strip(again), sort_keys=True) == json.dumps(strip(doc), sort_keys=True)
+    other = BenchmarkConfig(**{**config.__dict__, "refine": "lr=1e-3,max_steps=3,region=proximity,w_kl=1e-4"})
+    with pytest.raises(BenchmarkError, match="other inputs or settings"):
+        run_benchmark(DEMO, None, out, other, extra=extra)
+
+
+def test_interrupted_step_is_redone(tiny_run, tmp_path):
+    """A step's output appears whole or not at all: a left-over .tmp folder is replaced, and a missing row redone."""
+    import shutil
+
+    out, config, extra, doc = tiny_run
+    work = tmp_path / "copy"
+    shutil.copytree(out, work)
+    shutil.rmtree(work / "rows" / "handonly")
+    shutil.rmtree(work / "evals" / "handonly")
+    (work / "rows" / "handonly.tmp").mkdir()
+    (work / "rows" / "handonly.tmp" / "pred.npz").write_bytes(b"half")
+    lines = []
+    again = run_benchmark(DEMO, None, work, config, extra=extra, log=lines.append)
+    assert not (work / "rows" / "handonly.tmp").exists()
+    redone = next(r for r in again["rows"] if r["row"] == "handonly")
+    before = next(r for r in doc["rows"] if r["row"] == "handonly")
+    assert redone["cells"]["mpjpe_cm"]["value"] == before["cells"]["mpjpe_cm"]["value"]  # deterministic
+    assert sum("done before" in line for line in lines) == 17 - 2
+
+
+def test_cli_user_mistakes_exit_2_without_traceback(tmp_path):
+    from typer.testing import CliRunner
+
+    from uvmodel.cli import app
+
+    runner = CliRunner()
+    base = ["--out", str(tmp_path / "o")]
+    cases = [
+        (["--data", str(tmp_path), "--models", "assets/models"], "not a test split"),
+        (["--data", "assets/demo", "--models", str(tmp_path)], "has no rgb2uv_cpu.pt"),
+        (["--data", "assets/demo", "--models", "assets/models", "--extra", "noisy"], "expected NAME=FILE"),
+        (["--data", "assets/demo", "--models", "assets/models", "--extra", "gt=assets/demo/gt.npz"], "must be new"),
+        (["--data", "assets/demo", "--models", "assets/models", "--extra", "x=nothere.npz"], "not a file"),
+        (["--data", "assets/demo", "--models", "assets/models", "--refine", "speed=3"], "unknown option 'speed'"),
+        (["--data", "assets/demo", "--train"], "--train-data must be"),
+        (["--data", "assets/demo", "--models", "assets/models", "--epochs", "2"], "only with --train"),
+        (["--data", "assets/demo"], "--models: expected"),
+    ]
+    for args, message in cases:
+        r = runner.invoke(app, ["benchmark", *args, *base])
+        assert r.exit_code == 2, (args, r.output)
+        assert message in r.output and "Traceback" not in r.output, (args, r.output)
+        assert r.exception is None or isinstance(r.exception, SystemExit), (args, r.exception)
+    assert not (tmp_path / "o" / "rows").exists()  # nothing ran
+    # the installed entry point: one mistake, exit 2, one line, no traceback
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    r = subprocess.run([sys.executable, "-m", "uvmodel", "benchmark", "--data", "assets/demo", "--models",
+                        str(tmp_path), *base], capture_output=True, text=True, env=env, cwd=REPO, timeout=120)
+    assert r.returncode == 2 and "has no rgb2uv_cpu.pt" in r.stderr and "Traceback" not in r.stderr
