@@ -652,7 +652,7 @@ def pattern_checks(doc: Mapping[str, Any]) -> list[dict[str, Any]]:
                   "VAE's decode itself loosens contacts (reports/refine/findings.md)"),
     }
     for key in ("pd_mm", "siv_cm3", "sd_cm"):
-        add("... for clearly lower PD, SIV and SD", "rgb2uv-handobject", key, "lower",
+        add("Hand+Object lowers PD, SIV and SD clearly", "rgb2uv-handobject", key, "lower",
             hold_reason[key])
     for base in ("manocnn", "manofit"):
         for uv in ("rgb2uv", "handonly"):
@@ -765,6 +765,9 @@ def _markdown(doc: Mapping[str, Any]) -> str:
         f"hand for {cal['engine_agreement']:.1%} of stable/unstable verdicts and with the protocol for "
         f"{cal['protocol_agreement']:.1%} ({cal['where']}). 'engines agree': the share of this row's samples on the "
         "same side of 2 cm in both.", "",
+        "Contact IoU scores a method's predicted contact mask against the true one: RGB2UV's own mask, carried by "
+        "the rows built on its maps (Hand Only, Hand+Object, MANO Fit); a file without a mask (MANO CNN, the "
+        "reference rows without one) is scored on graspeval's 4 mm proximity rule applied to its hand.", "",
         "## Does the paper's pattern hold here?", "",
         "Each claim of PAPER.md, checked with the paired 95 % interval of the per-sample differences (same "
         "samples, same bootstrap as `graspeval compare`). A cell gives the paper's change on DexYCB, ours with its "
@@ -796,6 +799,14 @@ def _markdown(doc: Mapping[str, Any]) -> str:
                          f"{'**yes**' if ck['holds'] else '**no**'} |" + " |" * (len(PAPER_KEYS) - 1))
         else:
             lines.append(f"| {claim} ({who}) | " + " | ".join(cells) + " |")
+    lines += ["", "In short:", ""]
+    for (claim, pair), by_metric in groups.items():
+        judged = [c for c in by_metric.values() if c["observed"] != "n/a"]
+        yes = [_TITLE.get(c["metric"], c["metric"]) for c in judged if c["holds"]]
+        no = [_TITLE.get(c["metric"], c["metric"]) for c in judged if not c["holds"]]
+        verdict = ("holds" if not no else "does not hold" if not yes else
+                   f"holds on {', '.join(yes)}; not on {', '.join(no)}")
+        lines.append(f"- {claim} ({_who(pair)}): {verdict if judged else 'not judged (no values)'}.")
     lines += ["", "Where it does not hold, the likely reason (our reading, not measured by this table):", ""]
     seen = set()
     for ck in doc["checks"]:
