@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import csv
 import json
-import math
 import os
 import shutil
 import time
@@ -33,6 +32,8 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
+
+from uvmodel.infer.records import cast_option, changed_keys, write_json_atomic
 
 __all__ = [
     "BENCHMARK_FORMAT",
@@ -139,14 +140,10 @@ def parse_options(text: str, cls: type, where: str) -> Any:
         if name not in known or not isinstance(getattr(defaults, name), (int, float, str)):
             simple = [n for n in known if isinstance(getattr(defaults, n), (int, float, str))]
             raise BenchmarkError(f"{where} {text!r}: unknown option {name!r}; expected one of {', '.join(simple)}")
-        kind = type(getattr(defaults, name))
         try:
-            cast = kind(float(value)) if kind is int and float(value).is_integer() else kind(value)
-        except ValueError:
-            raise BenchmarkError(f"{where} {text!r}: {name}={value!r} is not a {kind.__name__}") from None
-        if isinstance(cast, float) and not math.isfinite(cast):
-            raise BenchmarkError(f"{where} {text!r}: {name}={value!r} is not finite")
-        values[name] = cast
+            values[name] = cast_option(type(getattr(defaults, name)), name, value, f"{where} {text!r}")
+        except ValueError as exc:
+            raise BenchmarkError(str(exc)) from None
     try:
         return replace(defaults, **values)
     except ValueError as exc:
@@ -462,16 +459,12 @@ def run_benchmark(data: Path, models_dir: Path | None, out: Path, config: Benchm
     out.mkdir(parents=True, exist_ok=True)
     record = _record(data, gt, record_models, extra, config)
     path = out / "benchmark.json"
-    if path.is_file():
-        old = json.loads(path.read_text())
-        diff = [k for k in record if old.get(k) != record[k]]
-        if diff:
-            raise BenchmarkError(f"--out: {out} holds a benchmark of other inputs or settings ({', '.join(diff)} "
-                                 "differ); use another folder")
-        timings = old.get("seconds", {})
-    else:
-        timings = {}
-    _write_json(path, {**record, "seconds": timings})
+    diff = changed_keys(path, record)
+    if diff:
+        raise BenchmarkError(f"--out: {out} holds a benchmark of other inputs or settings ({', '.join(diff)} "
+                             "differ); use another folder")
+    timings = json.loads(path.read_text()).get("seconds", {}) if path.is_file() else {}
+    write_json_atomic(path, {**record, "seconds": timings})
     run_data, run_gt = (data, gt) if config.n is None else _subset(data, gt, out, config.n)
     if config.n is not None:  # the reference rows on the same samples
         ids = [r["id"] for r in json.loads((run_data / "index.json").read_text())["samples"]]
@@ -482,17 +475,11 @@ def run_benchmark(data: Path, models_dir: Path | None, out: Path, config: Benchm
     timings.update({k: round(v, 1) for k, v in seconds.items()})
     if seconds:
         timings["wall (last run)"] = round(time.perf_counter() - t0, 1)
-    _write_json(path, {**record, "seconds": timings})
+    write_json_atomic(path, {**record, "seconds": timings})
     names = [r.key for r in ROWS] + list(extra)
     doc = build_table(out, names, config, models, data)
     write_table(out, doc)  # no timings in the table: the same inputs give the same files (benchmark.json has them)
     return {**doc, "seconds": timings}
-
-
-def _write_json(path: Path, doc: Mapping[str, Any]) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(doc, indent=1) + "\n")
-    os.replace(tmp, path)
 
 
 # --------------------------------------------------------------------------------------------- the table
@@ -709,7 +696,7 @@ def _fmt_cell(cell: Mapping[str, Any], fmt: str) -> str:
 def write_table(out: Path, doc: dict[str, Any]) -> None:
     """table.json, table.csv, table.md and table.png from ``build_table``'s document."""
     doc["checks"] = pattern_checks(doc)
-    _write_json(out / "table.json", doc)
+    write_json_atomic(out / "table.json", doc)
     with open(out / "table.csv", "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(["row", "source"] + [f"{k}" for k, *_ in COLUMNS] + [f"{k}_low" for k, *_ in COLUMNS]
@@ -757,7 +744,7 @@ def _markdown(doc: Mapping[str, Any]) -> str:
             vals = [format(p[k], fmt) if k in p else "" for k, _, _, fmt in COLUMNS]
             if r["row"] == "rgb2uv":
                 vals[[k for k, *_ in COLUMNS].index("contact_iou")] = f"{PAPER_CONTACT_IOU:.2f}"
-            lines.append(f"| *paper, DexYCB* | " + " | ".join(f"*{v}*" if v else "" for v in vals) + " | |")
+            lines.append("| *paper, DexYCB* | " + " | ".join(f"*{v}*" if v else "" for v in vals) + " | |")
     lines += [
         "",
         f"The MuJoCo cross-check is a second engine on a simpler hand (convex parts), not a second SD: on the "

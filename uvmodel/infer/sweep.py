@@ -15,13 +15,12 @@ from __future__ import annotations
 import csv
 import itertools
 import json
-import math
-import os
 import shutil
 from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
+from uvmodel.infer.records import cast_option, changed_keys, write_json_atomic
 from uvmodel.infer.refine import RefineConfig
 
 __all__ = ["SWEEP_FORMAT", "SweepError", "Setting", "parse_grid", "parse_setting", "run_sweep", "settings_of"]
@@ -63,14 +62,10 @@ def _fmt(value: Any) -> str:
 def _cast(name: str, text: str, where: str) -> Any:
     if name not in _FIELDS:
         raise SweepError(f"{where}: unknown option {name!r}; expected one of {', '.join(_FIELDS)}")
-    kind = type(getattr(RefineConfig(), name))
     try:
-        value = kind(float(text)) if kind is int and float(text).is_integer() else kind(text)
-    except ValueError:
-        raise SweepError(f"{where}: {name}={text!r} is not a {kind.__name__}") from None
-    if isinstance(value, float) and not math.isfinite(value):
-        raise SweepError(f"{where}: {name}={text!r} is not finite")
-    return value
+        return cast_option(type(getattr(RefineConfig(), name)), name, text, where)
+    except ValueError as exc:
+        raise SweepError(str(exc)) from None
 
 
 def parse_grid(axes: Sequence[str]) -> list[tuple[str, list[Any]]]:
@@ -168,17 +163,12 @@ def run_sweep(vae: Path, maps: Path, data: Path, gt: Path, out: Path, grid: list
     out.mkdir(parents=True, exist_ok=True)
     record = _inputs_record(vae, maps, data, gt, base, simulate)
     sweep_json = out / "sweep.json"
-    if sweep_json.is_file():
-        old = json.loads(sweep_json.read_text())
-        diff = [k for k in record if old.get(k) != record[k]]
-        if diff:
-            raise SweepError(f"--out: {out} holds a sweep of other inputs ({', '.join(diff)} differ); "
-                             "use another folder")
+    diff = changed_keys(sweep_json, record)
+    if diff:
+        raise SweepError(f"--out: {out} holds a sweep of other inputs ({', '.join(diff)} differ); use another folder")
     record["grid"] = [[n, v] for n, v in grid]
     record["baseline"] = baseline.label
-    tmp = sweep_json.with_name(".sweep.json.tmp")
-    tmp.write_text(json.dumps(record, indent=1) + "\n")
-    os.replace(tmp, sweep_json)
+    write_json_atomic(sweep_json, record)
 
     from rich.console import Console
 
