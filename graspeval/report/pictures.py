@@ -9,7 +9,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from graspeval.report.render import MeshLayer, fit_camera, render
+from graspeval.report.render import MeshLayer, fit_camera, render_xray
 from graspeval.report.rundir import RunData, check_source
 
 __all__ = ["Pictures", "WorstSample", "sample_picture", "sample_pictures", "worst_sample_pictures", "worst_samples"]
@@ -119,9 +119,8 @@ def sample_picture(hand_verts: np.ndarray, hand_faces: np.ndarray, model: Any, o
     views = []
     for name, (view_dir, up) in VIEWS.items():
         camera = fit_camera(points, np.array(view_dir), np.array(up), size, size)
-        image = render(layers, camera, supersample=2)
         # X-ray: the hand alone, blended in where the object hides it, so penetrating parts show
-        hand = render(layers[:1], camera, supersample=2)
+        image, hand = render_xray(layers, camera, n_front=1, supersample=2)
         hidden = (hand != 255).any(axis=2) & (np.abs(hand.astype(int) - image).sum(axis=2) > 0)
         image[hidden] = (GHOST * hand[hidden] + (1 - GHOST) * image[hidden]).astype(np.uint8)
         views.append(_label(image, name))

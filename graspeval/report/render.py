@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["MeshLayer", "Camera", "fit_camera", "render", "vertex_normals"]
+__all__ = ["MeshLayer", "Camera", "fit_camera", "render", "render_xray", "vertex_normals"]
 
 # Upper bound on candidate pixels processed at once, to bound memory (about 100 bytes each).
 _CHUNK_PIXELS = 3_000_000
@@ -110,7 +110,8 @@ def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
 def _rasterise(screen: np.ndarray, inv_z: np.ndarray, width: int, height: int):
     """Z-buffer triangles. screen (T, 3, 2) pixels, inv_z (T, 3) 1/depth.
 
-    Returns per pixel (H*W,): triangle id (-1 for none) and perspective-correct barycentrics (H*W, 3).
+    Returns per pixel (H*W,): triangle id (-1 for none), perspective-correct barycentrics (H*W, 3) and the
+    nearest surface's 1/depth (0 for none). Of two surfaces at the same depth the lower triangle id wins.
     """
     n_pix = width * height
     best_iz = np.zeros(n_pix)  # 1/z of the nearest surface; 0 = empty (infinitely far)
@@ -161,7 +162,7 @@ def _rasterise(screen: np.ndarray, inv_z: np.ndarray, width: int, height: int):
         best_tri[pix] = t
         pc = bary * inv_z[t]
         best_bary[pix] = pc / pc.sum(axis=1, keepdims=True)
-    return best_tri, best_bary
+    return best_tri, best_bary, best_iz
 
 
 def _layer_arrays(layers: list[MeshLayer]):
@@ -212,6 +213,56 @@ def _shade_colors(colors, layer_of_tri, local_tri, bary):
     return out
 
 
+@dataclass
+class _Scene:
+    """Layers projected by one camera: what rasterising and shading them needs."""
+
+    idx: np.ndarray  # (T,) ids of the triangles in front of the camera
+    screen: np.ndarray  # (T, 3, 2) pixels
+    inv_z: np.ndarray  # (T, 3)
+    normals: np.ndarray  # (all triangles, 3, 3) corner normals, world frame
+    colors: list
+    layer_of_tri: np.ndarray
+    local_tri: np.ndarray
+
+
+def _project(layers: list[MeshLayer], cam: Camera) -> _Scene:
+    tri_world, tri_normals, colors = _layer_arrays(layers)
+    n_per_layer = [len(np.asarray(layer.faces)) for layer in layers]
+    layer_of_tri = np.repeat(np.arange(len(layers)), n_per_layer)
+    local_tri = np.arange(len(layer_of_tri)) - np.repeat(np.cumsum(n_per_layer) - n_per_layer, n_per_layer)
+    p_cam = tri_world @ cam.rotation.T + cam.translation
+    z = p_cam[..., 2]
+    idx = np.flatnonzero((z > cam.near).all(axis=1))
+    zc = z[idx]
+    screen = np.stack([cam.fx * p_cam[idx, :, 0] / zc + cam.cx, cam.fy * p_cam[idx, :, 1] / zc + cam.cy], -1)
+    return _Scene(idx, screen, 1.0 / zc, tri_normals, colors, layer_of_tri, local_tri)
+
+
+def _shade(scene: _Scene, tri: np.ndarray, bary: np.ndarray, cam: Camera, image: np.ndarray,
+           where: np.ndarray | None = None) -> None:
+    """Write the shaded colour of every pixel hit (``tri >= 0``, and ``where`` if given) into ``image`` (H*W, 3)."""
+    hit = np.flatnonzero(tri >= 0 if where is None else (tri >= 0) & where)
+    t = scene.idx[tri[hit]]
+    b = bary[hit]
+    n = (scene.normals[t] * b[:, :, None]).sum(axis=1)
+    n = n @ cam.rotation.T
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-20)
+    key = np.array([-0.5, -0.6, -0.62])
+    key /= np.linalg.norm(key)
+    light = 0.25 + 0.45 * np.abs(n[:, 2]) + 0.35 * np.abs(n @ key)
+    base = _shade_colors(scene.colors, scene.layer_of_tri[t], scene.local_tri[t], b)
+    image[hit] = np.clip(base * light[:, None], 0.0, 1.0)
+
+
+def _finish(image: np.ndarray, camera: Camera, supersample: int) -> np.ndarray:
+    image = image.reshape(camera.height * supersample, camera.width * supersample, 3)
+    if supersample > 1:
+        s = supersample
+        image = image.reshape(camera.height, s, camera.width, s, 3).mean(axis=(1, 3))
+    return (image * 255.0 + 0.5).astype(np.uint8)
+
+
 def render(layers: list[MeshLayer], camera: Camera, background=(1.0, 1.0, 1.0),
            supersample: int = 2) -> np.ndarray:
     """Draw the layers as seen by ``camera``: returns (H, W, 3) uint8.
@@ -222,32 +273,33 @@ def render(layers: list[MeshLayer], camera: Camera, background=(1.0, 1.0, 1.0),
     if not layers:
         raise ValueError("render needs at least one MeshLayer")
     cam = camera.scaled(supersample)
-    tri_world, tri_normals, colors = _layer_arrays(layers)
-    n_per_layer = [len(np.asarray(layer.faces)) for layer in layers]
-    layer_of_tri = np.repeat(np.arange(len(layers)), n_per_layer)
-    local_tri = np.arange(len(layer_of_tri)) - np.repeat(np.cumsum(n_per_layer) - n_per_layer, n_per_layer)
-    p_cam = tri_world @ cam.rotation.T + cam.translation
-    z = p_cam[..., 2]
-    ok = (z > cam.near).all(axis=1)
-    idx = np.flatnonzero(ok)
-    zc = z[idx]
-    screen = np.stack([cam.fx * p_cam[idx, :, 0] / zc + cam.cx, cam.fy * p_cam[idx, :, 1] / zc + cam.cy], -1)
-    tri, bary = _rasterise(screen, 1.0 / zc, cam.width, cam.height)
+    scene = _project(layers, cam)
+    tri, bary, _ = _rasterise(scene.screen, scene.inv_z, cam.width, cam.height)
     image = np.empty((cam.width * cam.height, 3))
     image[:] = background
-    hit = np.flatnonzero(tri >= 0)
-    t = idx[tri[hit]]
-    b = bary[hit]
-    n = (tri_normals[t] * b[:, :, None]).sum(axis=1)
-    n = n @ cam.rotation.T
-    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-20)
-    key = np.array([-0.5, -0.6, -0.62])
-    key /= np.linalg.norm(key)
-    light = 0.25 + 0.45 * np.abs(n[:, 2]) + 0.35 * np.abs(n @ key)
-    base = _shade_colors(colors, layer_of_tri[t], local_tri[t], b)
-    image[hit] = np.clip(base * light[:, None], 0.0, 1.0)
-    image = image.reshape(cam.height, cam.width, 3)
-    if supersample > 1:
-        s = supersample
-        image = image.reshape(camera.height, s, camera.width, s, 3).mean(axis=(1, 3))
-    return (image * 255.0 + 0.5).astype(np.uint8)
+    _shade(scene, tri, bary, cam, image)
+    return _finish(image, camera, supersample)
+
+
+def render_xray(layers: list[MeshLayer], camera: Camera, n_front: int = 1, background=(1.0, 1.0, 1.0),
+                supersample: int = 2) -> tuple[np.ndarray, np.ndarray]:
+    """``(render(layers), render(layers[:n_front]))``, the same pixels, each layer rasterised once.
+
+    The first ``n_front`` layers and the others are z-buffered apart and merged per pixel by depth (the front
+    layers win a tie, as they do in one z-buffer), so a picture that shows what the back layers hide (the
+    report's see-through hand) costs one rasterisation of each mesh instead of two of the front ones.
+    """
+    if not 0 < n_front < len(layers):
+        raise ValueError(f"n_front: expected 1 to {len(layers) - 1} of {len(layers)} layers, got {n_front}")
+    cam = camera.scaled(supersample)
+    front, back = _project(layers[:n_front], cam), _project(layers[n_front:], cam)
+    tf, bf, izf = _rasterise(front.screen, front.inv_z, cam.width, cam.height)
+    tb, bb, izb = _rasterise(back.screen, back.inv_z, cam.width, cam.height)
+    alone = np.empty((cam.width * cam.height, 3))
+    alone[:] = background
+    _shade(front, tf, bf, cam, alone)
+    wins = (tf >= 0) & (izf >= izb)
+    full = alone.copy()
+    full[(tf >= 0) & ~wins] = background
+    _shade(back, tb, bb, cam, full, where=~wins)
+    return _finish(full, camera, supersample), _finish(alone, camera, supersample)

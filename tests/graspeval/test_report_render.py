@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from graspeval.report.render import MeshLayer, _rasterise, fit_camera, render
+from graspeval.report.render import MeshLayer, _rasterise, fit_camera, render, render_xray
 
 
 def _reference(screen: np.ndarray, depth: np.ndarray, width: int, height: int) -> np.ndarray:
@@ -34,13 +34,44 @@ def test_rasterise_matches_per_pixel_reference():
     w, h = 23, 17
     screen = rng.uniform(-4, 26, (12, 3, 2))
     depth = rng.uniform(1.0, 3.0, (12, 3))
-    tri, bary = _rasterise(screen, 1.0 / depth, w, h)
+    tri, bary, iz = _rasterise(screen, 1.0 / depth, w, h)
     ref = _reference(screen, depth, w, h)
     # Pixels exactly on a shared edge may go either way; random triangles make that measure zero.
     np.testing.assert_array_equal(tri, ref)
     hit = tri >= 0
     np.testing.assert_allclose(bary[hit].sum(axis=1), 1.0)
     assert hit.sum() > 50
+    # the returned 1/z is the winning triangle's depth at the pixel centre (perspective-correct: the
+    # barycentrics weight the corners' depths), 0 where nothing is drawn
+    np.testing.assert_allclose(1.0 / iz[hit], (bary[hit] * depth[tri[hit]]).sum(axis=1), rtol=1e-9)
+    assert (iz[~hit] == 0).all() and (iz[hit] > 1 / 3.0 - 1e-9).all() and (iz[hit] < 1.0 + 1e-9).all()
+
+
+def test_xray_render_equals_two_renders_pixel_for_pixel():
+    """render_xray rasterises each mesh once and merges by depth: the same bytes as rendering the scene and the
+    front layer alone, with the two meshes interpenetrating, a tie (a shared face) and a smooth textured back."""
+    rng = np.random.default_rng(0)
+    ball = rng.normal(size=(200, 3))
+    ball = 0.05 * ball / np.linalg.norm(ball, axis=1, keepdims=True) + [0.0, 0.0, 0.5]
+    from scipy.spatial import ConvexHull
+
+    hull = ConvexHull(ball)
+    box_v = np.array([[x, y, z] for x in (-0.03, 0.08) for y in (-0.06, 0.06) for z in (0.48, 0.6)], float)
+    box_f = ConvexHull(box_v).simplices
+    shared = np.array([[0.1, 0.1, 0.55], [0.2, 0.1, 0.55], [0.1, 0.2, 0.55]])  # the same triangle in both layers
+    front = MeshLayer(np.concatenate([ball, shared]), np.concatenate([hull.simplices, [[200, 201, 202]]]),
+                      (0.9, 0.6, 0.5))
+    back = MeshLayer(np.concatenate([box_v, shared]), np.concatenate([box_f, [[8, 9, 10]]]), (0.2, 0.4, 0.8),
+                     smooth=False)
+    pts = np.concatenate([front.vertices, back.vertices])
+    for view_dir, up in (((0, 0, 1), (0, -1, 0)), ((1, 0, 0), (0, -1, 0))):
+        cam = fit_camera(pts, np.array(view_dir, float), np.array(up, float), 64, 48)
+        full, alone = render_xray([front, back], cam, n_front=1, supersample=2)
+        np.testing.assert_array_equal(full, render([front, back], cam, supersample=2))
+        np.testing.assert_array_equal(alone, render([front], cam, supersample=2))
+        assert (full != alone).any(axis=2).sum() > 50  # the box shows, and hides part of the ball
+    with pytest.raises(ValueError, match="n_front"):
+        render_xray([front], cam)
 
 
 def test_nearer_surface_wins_and_colours_are_kept():
@@ -85,6 +116,6 @@ def test_triangles_covering_no_pixel_centre_draw_nothing():
     # Slivers and specks whose bounding boxes touch pixels but contain no pixel centre (a hand shrunk to
     # a point, seen from afar): the z-buffer stays empty instead of failing.
     screen = np.array([[[0.6, 0.6], [0.9, 0.6], [0.6, 0.9]], [[2.1, 2.2], [2.3, 2.2], [2.2, 2.4]]])
-    tri, bary = _rasterise(screen, np.ones((2, 3)), 4, 4)
+    tri, bary, _ = _rasterise(screen, np.ones((2, 3)), 4, 4)
     assert (tri == -1).all() and not bary.any()
     np.testing.assert_array_equal(tri, _reference(screen, np.ones((2, 3)), 4, 4))
