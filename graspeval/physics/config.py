@@ -23,7 +23,7 @@ __all__ = [
     "free_fall_distance",
     "check_sim_inputs",
     "object_com_model",
-    "box_inertia_diag",
+    "object_body_parts",
     "compound_inertia_diag",
     "BULLET_COMPOUND_AABB_MARGIN",
     "make_result",
@@ -96,8 +96,8 @@ class SimResult:
 
     sd_m: displacement of the object's centre of mass, metres.
     com_start, com_end: (3,) centre of mass, metres, camera frame.
-    orientation_end: (4,) final orientation quaternion (x, y, z, w), camera frame; in pybullet the body starts
-    with identity orientation (its parts posed in camera axes), so there it is the rotation since the start.
+    orientation_end: (4,) final orientation quaternion (x, y, z, w), camera frame; the body starts with identity
+    orientation in both engines (its parts posed in camera axes), so it is the rotation since the start.
     """
 
     engine: str
@@ -184,21 +184,6 @@ def object_com_model(object_parts: list, object_com: np.ndarray | None) -> np.nd
     return np.concatenate([np.asarray(p.vertices, dtype=np.float64) for p in object_parts]).mean(axis=0)
 
 
-def box_inertia_diag(object_parts: list, com: np.ndarray, mass: float) -> np.ndarray:
-    """(3,) inertia diagonal in kg m^2 about ``com``, model axes: each part's AABB box with mass/n.
-
-    Bullet's rule for a convex shape (its AABB box, no parallel-axis term), summed over the parts.
-    Both engines are given this tensor explicitly, so they simulate the same rigid body.
-    """
-    total = np.zeros(3)
-    share = mass / len(object_parts)
-    for part in object_parts:
-        ext = np.ptp(np.asarray(part.vertices, dtype=np.float64) - com, axis=0)
-        sq = ext ** 2
-        total += share / 12.0 * np.array([sq[1] + sq[2], sq[0] + sq[2], sq[0] + sq[1]])
-    return total
-
-
 BULLET_COMPOUND_AABB_MARGIN = 0.002  # metres per side: pybullet's convex-hull margin plus the compound's, measured
 
 
@@ -209,11 +194,29 @@ def compound_inertia_diag(vertices: np.ndarray, mass: float,
     btCompoundShape::calculateLocalInertia takes the box of the whole compound's AABB (every part's vertices
     together, ``vertices`` (N, 3) metres in the body's axes), each side grown by ``margin``; no parallel-axis
     term. The ``obman`` protocol's pybullet body gets this from Bullet itself (identity orientation: camera
-    axes); another engine that must simulate the same body can be given it.
+    axes); MuJoCo's cross-check body is given it (``object_body_parts``), so both simulate the same rigid body.
     """
     ext = np.ptp(np.asarray(vertices, dtype=np.float64), axis=0) + 2.0 * margin
     sq = ext ** 2
     return mass / 12.0 * np.array([sq[1] + sq[2], sq[0] + sq[2], sq[0] + sq[1]])
+
+
+def object_body_parts(object_parts: list, com: np.ndarray,
+                      rot: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The object body's parts as the ``obman`` protocol's pybullet body holds them: [(verts (P, 3) float64,
+    metres, body axes = camera axes, origin at the centre of mass; faces (T, 3) int)].
+
+    Each part's vertices minus ``com`` (3,) (model frame, metres), rotated by ``rot`` (3, 3) (the object pose's
+    rotation, model -> camera) and rounded as pybullet reads them back from the ``%f`` OBJ it is given
+    (``objfile.read_back_f``). The body sits at the camera-frame centre of mass with identity orientation;
+    its inertia is ``compound_inertia_diag`` of all these vertices together.
+    """
+    from graspeval.physics.objfile import read_back_f
+
+    com = np.asarray(com, dtype=np.float64)
+    rot = np.asarray(rot, dtype=np.float64)
+    return [(read_back_f((np.asarray(p.vertices, dtype=np.float64) - com) @ rot.T), np.asarray(p.faces))
+            for p in object_parts]
 
 
 def make_result(engine: str, config: SimConfig, com_start: np.ndarray, com_end: np.ndarray,

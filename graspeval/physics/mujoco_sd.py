@@ -14,9 +14,10 @@ from graspeval.physics.config import (
     NonFiniteStateError,
     SimConfig,
     SimResult,
-    box_inertia_diag,
     check_sim_inputs,
+    compound_inertia_diag,
     make_result,
+    object_body_parts,
     object_com_model,
 )
 from graspeval.physics.decompose import ConvexPart
@@ -44,30 +45,31 @@ def build_mjcf(hand_parts: list[ConvexPart], object_parts: list[ConvexPart], obj
 
     hand_parts: convex parts, metres, camera frame. object_parts: model frame. object_com: (3,) model
     frame. object_pose: (4, 4) model -> camera. Mesh vertices are inline, no files are written.
+    The object body is the pybullet protocol's (``config.object_body_parts``): its parts in camera axes,
+    identity orientation at the camera-frame COM, Bullet's compound inertia (``compound_inertia_diag``).
     Contact parameters and the MuJoCo time step (``time_step / substeps``) come from ``config.mujoco``.
     """
-    from scipy.spatial.transform import Rotation
-
     mj = config.mujoco
-    com_cam = object_pose[:3, :3] @ object_com + object_pose[:3, 3]
-    x, y, z, w = Rotation.from_matrix(object_pose[:3, :3]).as_quat()
+    rot = object_pose[:3, :3]
+    com_cam = rot @ object_com + object_pose[:3, 3]
     hand_friction = config.hand_friction if mj.friction is None else mj.friction
     object_friction = config.object_friction if mj.friction is None else mj.friction
     assets, hand_geoms, object_geoms = [], [], []
     for i, part in enumerate(hand_parts):
         assets.append(f'<mesh name="h{i}" vertex="{_floats(part.vertices)}"/>')
         hand_geoms.append(_geom(f"h{i}", hand_friction, config))
-    for i, part in enumerate(object_parts):
-        assets.append(f'<mesh name="o{i}" vertex="{_floats(np.asarray(part.vertices) - object_com)}"/>')
+    body_parts = object_body_parts(object_parts, object_com, rot)
+    for i, (verts, _) in enumerate(body_parts):
+        assets.append(f'<mesh name="o{i}" vertex="{_floats(verts)}"/>')
         object_geoms.append(_geom(f"o{i}", object_friction, config))
-    inertia = box_inertia_diag(object_parts, object_com, config.object_mass)
+    inertia = compound_inertia_diag(np.concatenate([v for v, _ in body_parts]), config.object_mass)
     return "\n".join([
         '<mujoco model="sd">',
         f'<option timestep="{config.time_step / mj.substeps!r}" gravity="{_floats(config.gravity_vector)}" '
         f'integrator="Euler" cone="{mj.cone}" impratio="{mj.impratio!r}"/>',
         "<asset>", *assets, "</asset>",
         "<worldbody>", *hand_geoms,
-        f'<body name="object" pos="{_floats(com_cam)}" quat="{_floats([w, x, y, z])}">',
+        f'<body name="object" pos="{_floats(com_cam)}">',
         '<freejoint name="object"/>',
         f'<inertial pos="0 0 0" mass="{config.object_mass!r}" diaginertia="{_floats(inertia)}"/>',
         *object_geoms,

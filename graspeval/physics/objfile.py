@@ -6,12 +6,21 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["write_obj_f", "write_parts_obj_f"]
+__all__ = ["read_back_f", "write_obj_f", "write_parts_obj_f"]
 
 
 def _lines(verts: np.ndarray, faces: np.ndarray, first: int) -> list[str]:
     lines = ["v %f %f %f" % (x, y, z) for x, y, z in np.asarray(verts).tolist()]
     return lines + ["f %d %d %d" % (a, b, c) for a, b, c in (np.asarray(faces) + first).tolist()]
+
+
+def read_back_f(values: np.ndarray) -> np.ndarray:
+    """float64 array of ``values``' shape: what a reader of a ``%f`` OBJ gets back (micrometre rounding, exactly).
+
+    ``%f`` of the returned values gives the same text again, so writing them changes nothing.
+    """
+    flat = np.asarray(values, dtype=np.float64).reshape(-1)
+    return np.array(" ".join("%f" % x for x in flat.tolist()).split(), dtype=np.float64).reshape(np.shape(values))
 
 
 def write_obj_f(path: Path, verts: np.ndarray, faces: np.ndarray) -> None:

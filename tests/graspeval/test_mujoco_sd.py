@@ -95,3 +95,76 @@ def test_openhand_and_real_object_apart_fall_freely():
                              object_com=library.get("006_mustard_bottle").vertices.mean(axis=0),
                              hand_labels=np.argmax(hand.weights, axis=1))
     assert result.sd_m == pytest.approx(free_fall_distance(SimConfig()), abs=1e-4)
+
+
+def _rotated_two_part_object():
+    import trimesh
+
+    box = trimesh.creation.box((0.05, 0.03, 0.04))
+    v, f = np.asarray(box.vertices), np.asarray(box.faces, dtype=np.int32)
+    from graspeval.physics.decompose import ConvexPart
+
+    parts = [ConvexPart(v + [0.0, 0.0, 0.01], f), ConvexPart(0.5 * v + [0.0, 0.0, -0.02], f)]
+    pose = np.eye(4)
+    pose[:3, :3] = trimesh.transformations.rotation_matrix(0.5, [0.2, 1, 0.3])[:3, :3]
+    pose[:3, 3] = [0.01, -0.02, 0.4]
+    return parts, pose, np.array([0.0, 0.001, 0.002])
+
+
+def _pybullet_body(parts, pose, com):
+    """(3,) inertia diagonal, kg m^2, that pybullet gives the protocol's object body (one step simulated)."""
+    from graspeval.physics.config import SimConfig
+    from graspeval.physics.pybullet_sd import PybulletSession
+
+    hv, hf = plate_below(gap=1.0)
+    with PybulletSession(SimConfig(n_steps=1)) as session:
+        session.simulate(hv, hf, parts, pose, object_com=com)
+        p, cid = session._p, session._cid  # the world of the last sample is still there after simulate
+        body = p.getNumBodies(physicsClientId=cid) - 1
+        inertia = np.array(p.getDynamicsInfo(body, -1, physicsClientId=cid)[2])
+    return inertia
+
+
+def test_mujoco_object_body_is_the_pybullet_protocols():
+    """Same body in both engines: identity orientation at the camera-frame COM, the parts in camera axes,
+    Bullet's compound inertia (what pybullet itself gives the protocol's body)."""
+    import mujoco
+
+    from graspeval.physics.config import compound_inertia_diag, object_body_parts
+    from graspeval.physics.hand_parts import convex_parts_from_labels
+
+    parts, pose, com = _rotated_two_part_object()
+    hv, hf = plate_below(gap=1.0)
+    model = mujoco.MjModel.from_xml_string(build_mjcf(convex_parts_from_labels(hv, _one(hv)), parts, com, pose))
+    body = model.body("object")
+    np.testing.assert_allclose(model.body_pos[body.id], pose[:3, :3] @ com + pose[:3, 3], atol=1e-12)
+    np.testing.assert_allclose(model.body_quat[body.id], [1.0, 0.0, 0.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(model.body_inertia[body.id], _pybullet_body(parts, pose, com), rtol=1e-5)
+    cam = np.concatenate([v for v, _ in object_body_parts(parts, com, pose[:3, :3])])
+    model_axes = np.concatenate([p.vertices - com for p in parts])
+    assert not np.allclose(model.body_inertia[body.id], compound_inertia_diag(model_axes, 1.0), rtol=1e-2)
+    # the object's geoms, in the world, cover exactly the posed parts (as read back from pybullet's %f OBJ)
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    world = []
+    for g in np.flatnonzero(model.geom_bodyid == body.id):
+        mesh = model.geom_dataid[g]
+        local = model.mesh_vert[model.mesh_vertadr[mesh]:model.mesh_vertadr[mesh] + model.mesh_vertnum[mesh]]
+        world.append(local @ data.geom_xmat[g].reshape(3, 3).T + data.geom_xpos[g])
+    expected = cam + model.body_pos[body.id]
+    np.testing.assert_allclose(np.concatenate(world).min(0), expected.min(0), atol=1e-6)
+    np.testing.assert_allclose(np.concatenate(world).max(0), expected.max(0), atol=1e-6)
+
+
+def test_object_body_parts_are_what_pybullet_reads_back():
+    from graspeval.physics.config import object_body_parts
+    from graspeval.physics.objfile import read_back_f
+
+    parts, pose, com = _rotated_two_part_object()
+    body = object_body_parts(parts, com, pose[:3, :3])
+    for (verts, faces), part in zip(body, parts):
+        raw = (part.vertices - com) @ pose[:3, :3].T
+        assert np.abs(verts - raw).max() <= 5e-7 and not np.array_equal(verts, raw)
+        assert ["%f" % x for x in verts.ravel()] == ["%f" % x for x in raw.ravel()]
+        np.testing.assert_array_equal(read_back_f(verts), verts)  # writing it again changes nothing
+        np.testing.assert_array_equal(faces, part.faces)
