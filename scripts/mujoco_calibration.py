@@ -34,7 +34,11 @@ sys.path.insert(0, str(ROOT / "scripts"))
 sys.path.insert(0, str(ROOT / "tests" / "benchmarks"))
 
 # MuJoCo's own contact defaults with the pyramidal cone: the cross-check's parameters before this calibration
-PREVIOUS = dict(cone="pyramidal", impratio=1.0, margin_m=0.0, solref=(0.02, 1.0), solimp=(0.9, 0.95, 0.001))
+PREVIOUS = dict(cone="pyramidal", impratio=1.0, margin_m=0.0, solref=(0.02, 1.0), solimp=(0.9, 0.95, 0.001),
+                friction=None, substeps=1)
+# The set the calibration of 2026-12-15 chose (MuJoCo's object body then: per-part inertia in model axes)
+EARLIER = dict(cone="elliptic", impratio=3.0, margin_m=0.0009, solref=(0.015, 1.0), solimp=(0.6, 0.7, 0.002),
+               friction=None, substeps=1)
 RECORD = ROOT / "reports" / "mujoco_calibration.json"
 PAIR_NAMES = {"engine": "same convex hand: pybullet vs MuJoCo", "protocol_vs_mujoco": "pybullet protocol vs MuJoCo",
               "geometry": "pybullet protocol vs pybullet convex hand"}
@@ -215,6 +219,63 @@ def search(calib: SampleSet, log: Path) -> tuple[object, list[dict]]:
     return best, list(tried.values())
 
 
+def noise_floor(pred: Path, best, out: Path, k: int = 3, seed: int = 0) -> dict:
+    """Each engine against itself with the whole scene translated by ``k`` sub-millimetre offsets
+    (graspeval.physics.jitter), and pybullet vs MuJoCo at each offset, on the convex hand; cached as JSON."""
+    from graspeval.assets.hands import load_topology
+    from graspeval.assets.objects import ObjectLibrary
+    from graspeval.io.schema import read_hand_set
+    from graspeval.physics.config import SimConfig, SimulationError
+    from graspeval.physics.crosscheck import crosscheck_summary
+    from graspeval.physics.jitter import JITTER_MAX_OFFSET_M, jitter_offsets, translate_scene
+    from graspeval.physics.mujoco_sd import simulate_mujoco
+    from graspeval.physics.pybullet_sd import PybulletSession
+    from graspeval.physics.simulator import hand_labels_for
+
+    cache = out / f"noise-{pred.parent.name}-k{k}-seed{seed}.json"
+    key = json.dumps(best.to_dict(), sort_keys=True)
+    sds = json.loads(cache.read_text()) if cache.is_file() else {}
+    if sds.get("mujoco_config") != key:
+        hs = read_hand_set(pred)
+        faces, library = load_topology(hs.hand_model).faces, ObjectLibrary()
+        labels, config = hand_labels_for(hs.hand_model), SimConfig(hand_geometry="convex", mujoco=best)
+        offsets = [np.zeros(3)] + list(jitter_offsets(k, seed, JITTER_MAX_OFFSET_M))
+        sds = {"mujoco_config": key, "pybullet": [], "mujoco": []}
+        with PybulletSession(config) as session:
+            for i in range(len(hs.sample_id)):
+                obj = library.get(str(hs.object_id[i]))
+                parts, com = obj.convex_parts(), np.asarray(obj.vertices, np.float64).mean(axis=0)
+                row_pb, row_mj = [], []
+                for offset in offsets:
+                    hv, pose = translate_scene(np.asarray(hs.hand_verts[i], np.float64),
+                                               np.asarray(hs.object_pose[i], np.float64), offset)
+                    for row, run in ((row_pb, lambda: session.simulate(hv, faces, parts, pose, object_key=obj.object_id,
+                                                                       object_com=com, hand_labels=labels)),
+                                     (row_mj, lambda: simulate_mujoco(hv, faces, parts, pose, config, object_com=com,
+                                                                      hand_labels=labels))):
+                        try:
+                            row.append(100.0 * run().sd_m)
+                        except SimulationError:
+                            row.append(None)
+                sds["pybullet"].append(row_pb)
+                sds["mujoco"].append(row_mj)
+        cache.write_text(json.dumps(sds))
+
+    def rate(a_col, b_col):
+        rows = [{"sample_id": str(i), "sd_cm": a, "sd_mujoco_cm": b} for i, (a, b) in enumerate(zip(a_col, b_col))]
+        return crosscheck_summary(rows)["pairs"]["protocol_vs_mujoco"]["agreement_rate"]
+
+    pb, mj = sds["pybullet"], sds["mujoco"]
+    col = lambda rows, j: [r[j] for r in rows]  # noqa: E731
+    self_pb = [rate(col(pb, 0), col(pb, j)) for j in range(1, k + 1)]
+    self_mj = [rate(col(mj, 0), col(mj, j)) for j in range(1, k + 1)]
+    cross = [rate(col(pb, j), col(mj, j)) for j in range(k + 1)]
+    disagree = [(a, b) for a, b in zip(col(pb, 0), col(mj, 0)) if a is not None and b is not None and (a < 2) != (b < 2)]
+    return {"k": k, "seed": seed, "pybullet_min": min(self_pb), "pybullet_max": max(self_pb),
+            "mujoco_min": min(self_mj), "mujoco_max": max(self_mj), "cross_min": min(cross), "cross_max": max(cross),
+            "n_disagree": len(disagree), "near": sum(abs(a - 2) < 1 and abs(b - 2) < 1 for a, b in disagree)}
+
+
 def hand_parts_study(pred: Path, protocol_sd: list, n_parts: list[int], out: Path) -> list[dict]:
     """Geometry alone: pybullet protocol vs pybullet on a convex hand of ``n`` surface clusters per entry
     (instead of one hull per skinning part); cached as JSON. What a finer convex hand could win."""
@@ -261,7 +322,7 @@ def one_factor_variants(previous, best) -> list[tuple[str, object, object]]:
     out.append(("calibrated", best, None))
     undo = [("cone", r(best, cone=previous.cone)), ("margin", r(best, margin_m=previous.margin_m)),
             ("impedance", r(best, solimp=previous.solimp)), ("time constant", r(best, solref=previous.solref)),
-            ("friction 9 instead", r(best, friction=9.0))]
+            ("friction", r(best, friction=previous.friction)), ("friction 9 instead", r(best, friction=9.0))]
     out += [(f"calibrated, {label} undone" if "instead" not in label else f"calibrated, {label}", mj, None)
             for label, mj in undo if mj != best]
     out += [(f"calibrated + {label}", best, extra) for label, extra in EXTRA.items()]
@@ -400,8 +461,8 @@ def main(argv=None) -> None:
     log = args.out / f"search-n{args.n}-seed{args.calib_seed.replace(',', '+')}.jsonl"
     best, tried = search(sets["calibration"], log)
     previous = MujocoConfig(**PREVIOUS)
-    table = {name: {label: pair_stats(s, mujoco_sds(s, mj)) for label, mj in (("previous", previous), ("calibrated", best))}
-             for name, s in sets.items()}
+    configs = (("previous", previous), ("calibrated 2026-12-15", MujocoConfig(**EARLIER)), ("calibrated", best))
+    table = {name: {label: pair_stats(s, mujoco_sds(s, mj)) for label, mj in configs} for name, s in sets.items()}
     ablation = []
     for label, mj, extra in one_factor_variants(previous, best):
         cells = {name: pair_stats(sets[name], mujoco_sds(sets[name], mj, extra)) for name in ("calibration", "held-out")}
@@ -412,15 +473,16 @@ def main(argv=None) -> None:
         print(f"  one factor: {label}: engine {cells['calibration']['engine']['agreement_rate']:.3f} / "
               f"{cells['held-out']['engine']['agreement_rate']:.3f}", flush=True)
     facts = pybullet_facts()
+    noise = noise_floor(args.out / f"held-out-{_seeds(args.heldout_seed)[0]}" / "grasps.npz", best, args.out)
     n_first = len(json.loads((args.out / f"pybullet-{first.parent.name}.json").read_text())["sd_cm"])
     parts = hand_parts_study(first, sets["calibration"].sd_protocol[:n_first], _seeds(args.hand_parts), args.out)
     RECORD.write_text(json.dumps({"calibrated": _record(table, best).to_dict(), "table": table, "one_factor": ablation,
-                                  "pybullet_facts": facts, "hand_parts": parts, "n_candidates": len(tried),
+                                  "pybullet_facts": facts, "hand_parts": parts, "noise_floor": noise, "n_candidates": len(tried),
                                   "command": _command(args)}, indent=1) + "\n")
     if best != MujocoConfig():
         print(f"NOTE: the chosen parameters differ from MujocoConfig()'s defaults; set them there: {best}")
     md = (_markdown(args, sets, table, best, previous, len(tried), time.perf_counter() - t0, OBJECTS)
-          + _findings_md(table, ablation, parts) + _ablation_md(ablation, facts)
+          + _findings_md(table, ablation, parts, best, noise) + _ablation_md(ablation, facts)
           + _parts_md(parts, _first_geometry(args, first, sets)))
     write_section(CALIBRATION_SECTION, f"Machine: {machine_description()}.\n\n{md}")
     print(md)
@@ -433,11 +495,13 @@ def _command(args) -> str:
 
 
 def _markdown(args, sets, table, best, previous, n_tried, wall, objects) -> str:
+    from graspeval.physics.mujoco_config import MujocoConfig
+
     header = ("| set | MuJoCo parameters | same convex hand: agreement (2 cm) | Pearson r | mean abs diff cm "
               "| protocol vs MuJoCo: agreement | Pearson r | mean abs diff cm | protocol vs pybullet convex hand |\n"
               "|---|---|---|---|---|---|---|---|---|\n")
     rows = "".join("| " + " | ".join(_row(f"{name} ({len(sets[name].ids)})", label, table[name][label])) + " |\n"
-                   for name in table for label in ("previous", "calibrated"))
+                   for name in table for label in table[name])
     return (f"Calibration: {len(sets['calibration'].ids)} synthetic grasps (seeds {args.calib_seed}); held-out: "
             f"{len(sets['held-out'].ids)} (seed {args.heldout_seed}); objects {', '.join(objects)}; synthesised "
             "without the SD rejection rule, gravity along each grasp's own direction. The search saw only the "
@@ -445,7 +509,9 @@ def _markdown(args, sets, table, best, previous, n_tried, wall, objects) -> str:
             "then Pearson r).\n"
             f"Command: `{_command(args)}` ({wall:.0f} s for this run; resumable: DIR caches the grasps, the "
             "pybullet runs (about 2 s per sample on these shared cores) and the search log).\n\n"
-            f"previous: `{previous}`.\n\ncalibrated (the default, `graspeval.physics.mujoco_config.MujocoConfig`): "
+            f"previous: `{previous}`.\n\ncalibrated 2026-12-15 (the earlier calibration's choice, on other grasps and "
+            f"with MuJoCo's object body then in model axes with per-part inertia): `{MujocoConfig(**EARLIER)}`.\n\n"
+            f"calibrated (the default, `graspeval.physics.mujoco_config.MujocoConfig`): "
             f"`{best}`.\n\n" + header + rows)
 
 
@@ -455,57 +521,98 @@ def _mujoco_version() -> str:
     return mujoco.__version__
 
 
-def _findings_md(table: dict, ablation: list[dict], parts: list[dict]) -> str:
-    """The conclusions, every figure taken from this run's results."""
+def _findings_md(table: dict, ablation: list[dict], parts: list[dict], best, noise: dict | None) -> str:
+    """The conclusions, every figure and every direction of change taken from this run's results."""
     held, cal = table["held-out"], table["calibration"]
     one = {a["variant"]: a for a in ablation}
+    q = chr(39)
+
+    def rate(pairs, name="engine"):
+        return pairs[name]["agreement_rate"]
 
     def agree(pairs, name="engine"):
-        return f"{pairs[name]['agreement_rate']:.3f}"
+        return f"{rate(pairs, name):.3f}"
 
     def held_one(label, name="engine"):
         return agree(one[label]["held-out"], name) if label in one else "-"
 
+    def cal_one(label, name="engine"):
+        return agree(one[label]["calibration"], name) if label in one else "-"
+
+    engine_ok = rate(held["calibrated"]) >= 0.95
     lines = [
         "\nFindings (held-out set unless said otherwise; same convex hand unless said otherwise):\n",
-        f"- Same convex hand: {agree(held['previous'])} -> {agree(held['calibrated'])} (Pearson r "
-        f"{held['previous']['engine']['pearson_r']:.3f} -> {held['calibrated']['engine']['pearson_r']:.3f}); "
+        f"- Same convex hand: MuJoCo's defaults {agree(held['previous'])}, the 2026-12-15 set "
+        f"{agree(held['calibrated 2026-12-15'])}, calibrated {agree(held['calibrated'])} (Pearson r "
+        f"{held['previous']['engine']['pearson_r']:.3f} -> {held['calibrated']['engine']['pearson_r']:.3f}, mean abs "
+        f"diff {held['previous']['engine']['mean_abs_diff_cm']:.2f} -> {held['calibrated']['engine']['mean_abs_diff_cm']:.2f} cm); "
         f"calibration set {agree(cal['calibrated'])}. Goal 0.95: "
-        + ("reached." if held["calibrated"]["engine"]["agreement_rate"] >= 0.95 else
-           "not reached; the gap between calibration and held-out is what the search fits to its 128 grasps, "
-           "and one held-out grasp is 0.8 points."),
-        "- Margin: pybullet's hulls touch about 2 mm apart (facts below), MuJoCo's bare hulls at 0, so a finger a "
-        "millimetre off the object holds it only in pybullet. Margin alone: "
-        f"1 mm {held_one('previous + margin 1 mm')}, 2 mm {held_one('previous + margin 2 mm (Bullet' + chr(39) + 's 1 mm per hull)')}; "
-        f"undoing it in the calibrated set: {held_one('calibrated, margin undone')}. With MuJoCo's soft contacts "
-        "the best margin came out below Bullet's 2 mm.",
-        f"- Friction cone: elliptic alone {held_one('previous + elliptic cone')}; back to pyramidal in the calibrated "
-        f"set {held_one('calibrated, cone undone')}.",
-        "- Friction coefficient: Bullet multiplies the two bodies' values (3 x 3 = 9), MuJoCo takes the larger (3). "
-        f"Giving MuJoCo 9 does not help ({held_one('previous + friction 9 (Bullet' + chr(39) + 's product 3 x 3)')} "
-        "with the pyramidal cone, which then lets objects slip that pybullet holds; "
-        f"{held_one('calibrated, friction 9 instead')} with the calibrated set, against "
-        f"{agree(held['calibrated'])} with 3), so both sides keep the protocol's 3.",
-        "- Restitution: none to miss (Bullet multiplies 0.5 by the hand's 0).",
-        f"- Contact softness: stiffer contacts make MuJoCo hold what pybullet drops (solref 2 dt "
-        f"{held_one('previous + stiffest contact (solref 2 dt = 0.0083 s)')}, impedance 0.95/0.99 "
-        f"{held_one('previous + stiffer impedance (0.95, 0.99)')}); the calibrated impedance is softer than MuJoCo's "
-        f"default (undone: {held_one('calibrated, impedance undone')}; time constant undone: "
-        f"{held_one('calibrated, time constant undone')}, on calibration "
-        f"{agree(one['calibrated, time constant undone']['calibration']) if 'calibrated, time constant undone' in one else '-'}: "
-        "the search did not pick it, and choosing by the held-out set would void it as a test).",
-        f"- Time step and integrator do not matter: 4 substeps {held_one('previous + 4 substeps')}, implicitfast "
-        f"{held_one('previous + implicitfast integrator')}, Bullet's linear damping "
-        f"{held_one('previous + linear damping 0.04 (Bullet' + chr(39) + 's)')}, noslip "
-        f"{held_one('previous + noslip 10 iterations')} (previous {held_one('previous defaults')}). Several contact "
-        f"points per pair do: multiccd off {held_one('previous + multiccd off')} (on by default in MuJoCo "
-        f"{_mujoco_version()}).",
-        f"- Protocol vs MuJoCo: {agree(held['previous'], 'protocol_vs_mujoco')} -> "
-        f"{agree(held['calibrated'], 'protocol_vs_mujoco')}. Goal 0.90: not reached, and no engine parameter can "
-        "reach it: pybullet itself on the same convex hand agrees with its protocol (concave hand) for only "
-        f"{agree(held['calibrated'], 'geometry')}. The previous parameters scored higher against the protocol "
-        "because their errors (no margin: less support) happened to offset the convex hulls' extra support.",
+        + ("reached." if engine_ok else
+           f"not reached ({held['calibrated']['engine']['n'] - round(rate(held['calibrated']) * held['calibrated']['engine']['n'])} "
+           "held-out grasps disagree; one grasp is 0.8 points). The search fits its 128 calibration grasps"
+           + ("; each engine's own noise: next line." if noise else ".")),
     ]
+    if noise:
+        lines.append(
+            f"- Each engine against itself, the whole held-out scene translated by {noise['k']} sub-millimetre offsets "
+            f"(seed {noise['seed']}, at most 0.5 mm per axis): pybullet convex hand agrees with itself "
+            f"{noise['pybullet_min']:.3f}-{noise['pybullet_max']:.3f}, MuJoCo {noise['mujoco_min']:.3f}-{noise['mujoco_max']:.3f}; "
+            f"pybullet vs MuJoCo at each offset {noise['cross_min']:.3f}-{noise['cross_max']:.3f}"
+            + (": the engines' disagreement is systematic, not either engine's discretisation noise."
+               if min(noise["pybullet_min"], noise["mujoco_min"]) > noise["cross_max"] else ".")
+            + f" Of the disagreeing held-out grasps, {noise['near']} of {noise['n_disagree']} have both SDs within "
+            "1 cm of the 2 cm threshold.")
+    margin_line = ("- Margin: pybullet's hulls touch about 2 mm apart (facts below), MuJoCo's bare hulls at 0, so a "
+                   "finger a millimetre off the object holds it only in pybullet. Margin alone: "
+                   f"1 mm {held_one('previous + margin 1 mm')}, 2 mm {held_one('previous + margin 2 mm (Bullet' + q + 's 1 mm per hull)')}; "
+                   f"undoing it in the calibrated set: {held_one('calibrated, margin undone')}. The search chose "
+                   f"{1000 * best.margin_m:.1f} mm")
+    margin_line += (", below Bullet's 2 mm." if best.margin_m < 0.002 else ".")
+    lines.append(margin_line)
+    lines.append(f"- Friction cone: elliptic alone {held_one('previous + elliptic cone')}; the calibrated set with the "
+                 f"other cone {held_one('calibrated, cone undone')} (calibrated: {best.cone}).")
+    friction = ("- Friction coefficient: Bullet multiplies the two bodies' values (3 x 3 = 9), MuJoCo takes the larger "
+                f"of the two geoms' (3 with the protocol's values). With MuJoCo's pyramidal defaults, 9 on both sides "
+                f"gives {held_one('previous + friction 9 (Bullet' + q + 's product 3 x 3)')} (objects slip that pybullet "
+                "holds). ")
+    if best.friction == 9.0:
+        friction += (f"With the elliptic cone the search chose 9, Bullet's product (calibration {agree(cal['calibrated'])} "
+                     f"against {cal_one('calibrated, friction undone')} with 3; held-out {agree(held['calibrated'])} "
+                     f"against {held_one('calibrated, friction undone')}).")
+    else:
+        friction += (f"The calibrated set with 9: {held_one('calibrated, friction 9 instead')} (calibration "
+                     f"{cal_one('calibrated, friction 9 instead')}), against {agree(held['calibrated'])} with "
+                     f"{best.friction if best.friction is not None else 'the protocol' + q + 's 3'}.")
+    lines += [friction, "- Restitution: none to miss (Bullet multiplies 0.5 by the hand's 0)."]
+    soft = (f"- Contact softness: solref 2 dt {held_one('previous + stiffest contact (solref 2 dt = 0.0083 s)')}, "
+            f"impedance 0.95/0.99 {held_one('previous + stiffer impedance (0.95, 0.99)')} from MuJoCo's defaults "
+            f"({held_one('previous defaults')}); calibrated: solref {tuple(best.solref)}, solimp {tuple(best.solimp)}")
+    soft += "".join(f"; {what} undone: {held_one(label)} (calibration {cal_one(label)})"
+                    for what, label in (("impedance", "calibrated, impedance undone"),
+                                        ("time constant", "calibrated, time constant undone")) if label in one)
+    lines.append(soft + ". Choosing by the held-out set would void it as a test.")
+    steps = {k: held_one(f"previous + {k}") for k in ("4 substeps", "implicitfast integrator",
+                                                       "linear damping 0.04 (Bullet" + q + "s)", "noslip 10 iterations")}
+    base = rate(one["previous defaults"]["held-out"]) if "previous defaults" in one else None
+    spread = max(abs(float(v) - base) for v in steps.values() if v != "-") if base is not None else None
+    lines.append(f"- Time step, integrator, damping, noslip, each alone from MuJoCo's defaults "
+                 f"({held_one('previous defaults')}): " + ", ".join(f"{k} {v}" for k, v in steps.items())
+                 + (f" (at most {100 * spread:.1f} points)" if spread is not None else "")
+                 + f"; multiccd off {held_one('previous + multiccd off')} (on by default in MuJoCo {_mujoco_version()}).")
+    worse = rate(held["previous"], "protocol_vs_mujoco") > rate(held["calibrated"], "protocol_vs_mujoco")
+    lines.append(
+        f"- Protocol vs MuJoCo: MuJoCo's defaults {agree(held['previous'], 'protocol_vs_mujoco')}, the 2026-12-15 set "
+        f"{agree(held['calibrated 2026-12-15'], 'protocol_vs_mujoco')}, calibrated "
+        f"{agree(held['calibrated'], 'protocol_vs_mujoco')}. Goal 0.90: "
+        + ("reached." if rate(held["calibrated"], "protocol_vs_mujoco") >= 0.90 else
+           "not reached, and an engine calibrated to agree with pybullet on the convex hand cannot be expected to: "
+           f"pybullet itself on the same convex hand agrees with its protocol (concave hand) for only "
+           f"{agree(held['calibrated'], 'geometry')}.")
+        + (f" Parameters that agree less with pybullet on the convex hand can agree more with the protocol (MuJoCo's "
+           f"defaults: {agree(held['previous'])} with pybullet on the convex hand, "
+           f"{agree(held['previous'], 'protocol_vs_mujoco')} with the protocol): their differences from pybullet "
+           "partly offset the convex hulls' own, so the two goals pull the parameters apart; the search optimises "
+           "the first." if worse else ""))
     if "demo ground truth" in table:
         demo = table["demo ground truth"]
         lines.append(f"- Demo ground truth (almost every grasp stable): same convex hand {agree(demo['previous'])} -> "
@@ -513,7 +620,8 @@ def _findings_md(table: dict, ablation: list[dict], parts: list[dict]) -> str:
                      f"-> {agree(demo['calibrated'], 'protocol_vs_mujoco')} (convex vs concave hand in pybullet "
                      f"{agree(demo['calibrated'], 'geometry')}); Pearson r is low there because nearly every SD is small.")
     if parts:
-        lines.append("- A finer convex hand narrows the geometry gap only a little (table at the end).")
+        lines.append("- A finer convex hand (table at the end) changes the geometry gap by "
+                     + ", ".join(f"{p['n_parts']} parts {p['agreement_rate']:.3f}" for p in parts) + ".")
     return "\n".join(lines) + "\n"
 
 

@@ -25,21 +25,21 @@ class MujocoConfig:
     What each field stands in for (pybullet's behaviour was measured, see reports/benchmarks.md,
     ``CALIBRATION_SECTION``): Bullet inflates every convex hull by a 1 mm collision margin, so two hulls
     touch 2 mm apart, while MuJoCo collides the bare hulls; ``margin_m`` opens MuJoCo's contacts before
-    its hulls touch (the search chose 0.9 mm: 2 mm alone agrees less, with MuJoCo's soft contacts).
+    its hulls touch (the search chose 0.9 mm, below Bullet's 2 mm, with MuJoCo's soft contacts).
     Bullet's contacts are rigid with position correction, MuJoCo's soft constraints (``solref``,
-    ``solimp``); the calibrated impedance is softer than MuJoCo's default, stiffer ones hold objects
-    that pybullet drops.
+    ``solimp``: the search kept MuJoCo's default impedance and chose a 0.03 s time constant).
     Bullet multiplies the two bodies' friction (3 x 3 = 9) and restitution (0.5 x 0 = 0: restitution plays
-    no part in the protocol); MuJoCo takes the larger friction of the two geoms, which is what
-    ``friction`` sets on both sides (None: the protocol's ``SimConfig`` values).
+    no part in the protocol); MuJoCo takes the larger friction of the two geoms, so ``friction`` sets both
+    sides (None: the protocol's ``SimConfig`` values); with the elliptic cone the search chose Bullet's 9.
+    The object body is the pybullet protocol's (``physics.config.object_body_parts``).
     """
 
     cone: str = "elliptic"  # friction cone: "elliptic" (exact) or "pyramidal" (MuJoCo's default)
     impratio: float = 3.0  # elliptic cone: ratio of frictional to normal constraint impedance
     margin_m: float = 0.0009  # metres: contact distance of each geom pair (MuJoCo takes the larger geom margin)
-    solref: tuple[float, float] = (0.015, 1.0)  # contact time constant (s), damping ratio
-    solimp: tuple[float, float, float] = (0.6, 0.7, 0.002)  # impedance dmin, dmax, width (m)
-    friction: float | None = None  # sliding friction of every geom; None: SimConfig's hand/object friction
+    solref: tuple[float, float] = (0.03, 1.0)  # contact time constant (s), damping ratio
+    solimp: tuple[float, float, float] = (0.9, 0.95, 0.001)  # impedance dmin, dmax, width (m): MuJoCo's default
+    friction: float | None = 9.0  # sliding friction of every geom (Bullet's product 3 x 3); None: SimConfig's values
     substeps: int = 1  # MuJoCo steps per protocol time step (same simulated time)
 
     def __post_init__(self) -> None:
@@ -94,5 +94,5 @@ class MujocoCalibration:
 
 # Written from the output of CALIBRATION_COMMAND; tests check it equals reports/mujoco_calibration.json.
 MUJOCO_CALIBRATION = MujocoCalibration(
-    n_heldout=128, engine_agreement=0.9297, engine_pearson_r=0.9189, protocol_agreement=0.7891,
-    protocol_pearson_r=0.8115, geometry_agreement=0.7812, config=MujocoConfig())
+    n_heldout=128, engine_agreement=0.9141, engine_pearson_r=0.8106, protocol_agreement=0.7656,
+    protocol_pearson_r=0.6579, geometry_agreement=0.8203, config=MujocoConfig())

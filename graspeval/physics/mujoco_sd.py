@@ -146,13 +146,13 @@ def simulate_mujoco(hand_verts: np.ndarray, hand_faces: np.ndarray, object_parts
     silently reset the state), LaunchedAwayError, MeshRejectedError.
 
     MuJoCo collides the convex hull of every mesh geom, so the hand always enters as one hull per hand
-    part (``hand_parts``). Contacts are MuJoCo's soft constraints with the calibrated ``SimConfig.mujoco``
-    (``MujocoConfig``: elliptic cone, a contact margin standing in for Bullet's 1 mm hull margins, softer
-    impedance than MuJoCo's default; reports/benchmarks.md, "MuJoCo cross-check calibration", has the
-    search and the agreement it reaches). MuJoCo has no restitution, and the protocol needs none: Bullet
-    multiplies the two restitutions (0.5 x 0 = 0). Friction is per geom (sliding, torsional, rolling) and
-    MuJoCo combines a pair by the maximum, so both sides get the protocol's 3 (Bullet's product, 9, made
-    MuJoCo's pyramidal cone slip and agreed worse with every cone). The integrator is semi-implicit Euler, no damping,
+    part (``hand_parts``); the object body is the pybullet protocol's (``build_mjcf``). Contacts are MuJoCo's soft
+    constraints with the calibrated ``SimConfig.mujoco`` (``MujocoConfig``: elliptic cone, a contact margin standing
+    in for Bullet's 1 mm hull margins; reports/benchmarks.md, "MuJoCo cross-check calibration", has the search and
+    the agreement it reaches). MuJoCo has no restitution, and the protocol needs none: Bullet multiplies the two
+    restitutions (0.5 x 0 = 0). Friction is per geom (sliding, torsional, rolling) and MuJoCo combines a pair by the
+    maximum, where Bullet multiplies (3 x 3 = 9); ``MujocoConfig.friction`` sets both sides (the calibration chose
+    9). The integrator is semi-implicit Euler, no damping,
     so free fall is exactly g dt^2 n (n + 1) / 2 with one substep.
     """
     start = time.perf_counter()

@@ -46,8 +46,8 @@ def test_every_parameter_reaches_the_compiled_model():
     np.testing.assert_allclose(model.geom_solref, [[0.03, 0.8]] * model.ngeom)
     np.testing.assert_allclose(model.geom_solimp[:, :3], [[0.7, 0.8, 0.002]] * model.ngeom)
     np.testing.assert_allclose(model.geom_friction[:, 0], 1.5)
-    default = _model(SimConfig(hand_friction=2.0, object_friction=2.5))
-    assert sorted(default.geom_friction[:, 0]) == [2.0, 2.5]  # friction None: the protocol's values
+    protocol = _model(SimConfig(hand_friction=2.0, object_friction=2.5, mujoco=MujocoConfig(friction=None)))
+    assert sorted(protocol.geom_friction[:, 0]) == [2.0, 2.5]  # friction None: the protocol's values
 
 
 def test_a_reconfigured_model_simulates_as_one_compiled_with_that_config():

@@ -28,16 +28,17 @@ def test_box_resting_on_plate_stays():
     assert simulate_mujoco(hv, hf, box_parts(), np.eye(4), hand_labels=_one(hv)).sd_m < 0.003
 
 
-@pytest.mark.parametrize("cone", ["pyramidal", "elliptic"])
-def test_box_pinched_between_plates_stays(cone):
+@pytest.mark.parametrize("mj", [MujocoConfig(), MujocoConfig(cone="pyramidal", friction=None)], ids=["default", "pyramidal"])
+def test_box_pinched_between_plates_stays(mj):
+    # the pyramidal cone with the calibrated friction 9 lets it creep (5.9 mm): the calibration's one-factor rows
     hv, hf, labels = two_plates()
-    config = SimConfig(mujoco=MujocoConfig(cone=cone))
+    config = SimConfig(mujoco=mj)
     assert simulate_mujoco(hv, hf, box_parts(), np.eye(4), config, hand_labels=labels).sd_m < 0.005
 
 
 def test_with_elliptic_cone_and_no_friction_the_pinched_box_slides():
     hv, hf, labels = two_plates()
-    config = SimConfig(hand_friction=0.0, object_friction=0.0, mujoco=MujocoConfig(cone="elliptic"))
+    config = SimConfig(hand_friction=0.0, object_friction=0.0, mujoco=MujocoConfig(cone="elliptic", friction=None))
     assert simulate_mujoco(hv, hf, box_parts(), np.eye(4), config, hand_labels=labels).sd_m > 0.05
 
 
@@ -47,7 +48,7 @@ def test_bit_identical_runs():
     assert runs[0] == runs[1] == runs[2]
 
 
-def test_mjcf_has_unit_mass_at_the_com_and_protocol_friction():
+def test_mjcf_has_unit_mass_at_the_com_and_the_configured_friction():
     import mujoco
 
     hv, hf = plate_below()
@@ -62,7 +63,10 @@ def test_mjcf_has_unit_mass_at_the_com_and_protocol_friction():
     assert body.mass[0] == pytest.approx(1.0)
     np.testing.assert_allclose(body.ipos, 0.0, atol=1e-12)
     np.testing.assert_allclose(model.body_pos[body.id], pose[:3, 3] + com)
-    assert np.all(model.geom_friction[:, 0] == 3.0)
+    assert np.all(model.geom_friction[:, 0] == MujocoConfig().friction)
+    protocol = mujoco.MjModel.from_xml_string(build_mjcf(convex_parts_from_labels(hv, _one(hv)), box_parts(), com, pose,
+                                                         SimConfig(mujoco=MujocoConfig(friction=None))))
+    assert np.all(protocol.geom_friction[:, 0] == 3.0)  # None: the protocol's hand and object friction
     assert model.opt.timestep == pytest.approx(1 / 240)
     cone = {"pyramidal": mujoco.mjtCone.mjCONE_PYRAMIDAL, "elliptic": mujoco.mjtCone.mjCONE_ELLIPTIC}
     assert model.opt.cone == cone[MujocoConfig().cone]
