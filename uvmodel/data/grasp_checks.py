@@ -76,21 +76,23 @@ def gravity_frame(gravity: np.ndarray) -> np.ndarray:
 
 
 class SDSimulator:
-    """SD (PROTOCOLS.md, pybullet ``obman`` defaults) of grasps of one object under a chosen gravity.
+    """SD of grasps of one object under a chosen gravity, by grasp synthesis' own frozen rule
+    (``uvmodel.data.synth_sd.SYNTH_SD_RULE``: the scene that made the committed demo split), so that a change of
+    graspeval's default SD protocol leaves synthesised datasets as they are.
 
     Args:
         obj: ``graspeval.assets.objects.ObjectModel`` (its committed convex parts are used).
         hand_faces: (F, 3) int, the open hand mesh's faces, as the protocol simulates it.
+        rule: the frozen scene's parameters (default ``SYNTH_SD_RULE``).
     """
 
-    def __init__(self, obj, hand_faces: np.ndarray) -> None:
-        from graspeval.physics.config import SimConfig
-        from graspeval.physics.pybullet_sd import PybulletSession
+    def __init__(self, obj, hand_faces: np.ndarray, rule=None) -> None:
+        from uvmodel.data.synth_sd import SYNTH_SD_RULE, SynthSDSession
 
         self._obj, self._faces = obj, np.asarray(hand_faces)
         self._parts = obj.convex_parts()
         self._com = obj.vertices.mean(axis=0)
-        self._session = PybulletSession(SimConfig())
+        self._session = SynthSDSession(SYNTH_SD_RULE if rule is None else rule)
 
     def __enter__(self) -> "SDSimulator":
         return self
@@ -108,9 +110,7 @@ class SDSimulator:
         pose[:3, :3] = rot
         pose[:3, 3] = (0.0, 0.0, 0.5)
         try:
-            result = self._session.simulate(np.asarray(hand_verts, np.float64) @ rot.T + pose[:3, 3], self._faces,
-                                            self._parts, pose, object_key=self._obj.object_id,
-                                            object_com=self._com)
+            return self._session.sd(np.asarray(hand_verts, np.float64) @ rot.T + pose[:3, 3], self._faces,
+                                    self._parts, pose, self._obj.object_id, self._com)
         except SimulationError:
             return float("nan")
-        return result.sd_m

@@ -81,6 +81,20 @@ def _views_lines(config) -> list[str]:
     return lines
 
 
+def _sd_rule_lines(grasp_config) -> list[str]:
+    """The card's line on the SD rule of the rejection (and of the table's mean SD), when SD rejects."""
+    if grasp_config.max_sd_m is None:
+        return []
+    from uvmodel.data.synth_sd import SYNTH_SD_RULE as r
+
+    return [f"- SD of the rejection rule and of the table below: grasp synthesis' own frozen scene "
+            f"(`uvmodel.data.synth_sd.SYNTH_SD_RULE`, {r.source}): {r.n_steps} steps of {1 / r.time_step:.0f} Hz, "
+            f"{r.solver_iterations} solver iterations, gravity {r.gravity} m/s^2 along the camera's +y, "
+            f"{r.object_mass} kg, friction {r.hand_friction} (hand) and {r.object_friction} (object), restitution "
+            f"{r.hand_restitution} and {r.object_restitution}; {r.body}. It stays as it is when graspeval's default SD "
+            "protocol changes, so it is not graspeval's `sd_cm` of the same grasp."]
+
+
 def write_card(out: Path, config, counts: dict[str, int]) -> Path:
     """Write card.md: provenance, layout, parameter ranges, counts per object, seed."""
     from uvmodel.data.synth_samples import atomic_write
@@ -100,6 +114,7 @@ def write_card(out: Path, config, counts: dict[str, int]) -> Path:
         + (f"SIV > {1e6 * g.max_siv_m3:.1f} cm^3, " if g.max_siv_m3 is not None else "")
         + f"fewer than {g.min_parts_in_contact} hand parts in contact, or SD > {100 * (g.max_sd_m or np.nan):.1f} cm "
         "under the sample's gravity.",
+        *_sd_rule_lines(g),
         f"- Camera: +y (image down) along gravity, drawn within {g.gravity_cone:.2f} rad of \"into the palm\"; "
         f"looking horizontally at the pair from the hand's side (azimuth within +-{s.azimuth_spread:.2f} rad); "
         f"focal length {s.focal_ratio[0]}-{s.focal_ratio[1]} x size; the pair spans {s.fill[0]}-{s.fill[1]} of the image.",
