@@ -42,14 +42,20 @@ def main(argv=None) -> None:
         reps = ", ".join(f"{v:.3f}" for v in j["replicate_mean_sd_cm"] or [])
         rows.append(f"| {label} | {j['n']} | {j['n_flips']} ({j['flip_rate']:.1%}) | {j['mean_sd_cm']:.3f} | "
                     f"[{lo:.3f}, {hi:.3f}] | {j['median_std_cm']:.2g} | {j['max_range_cm']:.2f} | {reps} | {wall:.0f} s |")
-    md = (f"Protocol `{args.protocol}` (pybullet), K = {args.k} extra runs per sample, offsets uniform in "
+    body = ("the current default body construction (since 2026-12-15, commit 04d514b: one compound of the parts in "
+            "camera axes and the hand, each read from an OBJ written with %f, Bullet's compound inertia), "
+            if args.protocol == "obman" else "")
+    md = (f"Protocol `{args.protocol}` (pybullet; {body}reproducible with this script), K = {args.k} extra runs per "
+          f"sample, offsets uniform in "
           f"[-0.5, 0.5] mm per axis from seed {args.seed}; the same offsets for every sample.\n"
           f"Command: `.venv/bin/python scripts/sd_jitter_study.py --k {args.k} --seed {args.seed} "
           f"--workers {args.workers} --protocol {args.protocol} --out DIR`.\n\n"
           "| file | samples | verdict flips (2 cm) | mean SD cm | 95 % noise interval cm | median per-sample std cm | "
           "max range cm | mean SD per offset (protocol first) | wall |\n|---|---|---|---|---|---|---|---|---|\n"
           + "\n".join(rows) + "\n\nNoise interval: mean SD +- 1.96 sqrt(sum_i s_i^2) / n, s_i the standard deviation "
-          "of sample i over its K + 1 runs; it is the simulation's own noise, not the data set's sampling interval.\n")
+          "of sample i over its K + 1 runs; it is the simulation's own noise, not the data set's sampling interval. "
+          "The hand's OBJ holds camera-frame coordinates rounded to micrometres (%f), so a translated scene is also a "
+          "slightly different hand.\n")
     sys.path.insert(0, str(ROOT / "tests" / "benchmarks"))
     from _report import machine_description, write_section
 
