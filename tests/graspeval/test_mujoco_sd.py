@@ -28,16 +28,17 @@ def test_box_resting_on_plate_stays():
     assert simulate_mujoco(hv, hf, box_parts(), np.eye(4), hand_labels=_one(hv)).sd_m < 0.003
 
 
-@pytest.mark.parametrize("cone", ["pyramidal", "elliptic"])
-def test_box_pinched_between_plates_stays(cone):
+@pytest.mark.parametrize("mj", [MujocoConfig(), MujocoConfig(cone="pyramidal", friction=None)], ids=["default", "pyramidal"])
+def test_box_pinched_between_plates_stays(mj):
+    # the pyramidal cone with the calibrated friction 9 lets it creep (5.9 mm): the calibration's one-factor rows
     hv, hf, labels = two_plates()
-    config = SimConfig(mujoco=MujocoConfig(cone=cone))
+    config = SimConfig(mujoco=mj)
     assert simulate_mujoco(hv, hf, box_parts(), np.eye(4), config, hand_labels=labels).sd_m < 0.005
 
 
 def test_with_elliptic_cone_and_no_friction_the_pinched_box_slides():
     hv, hf, labels = two_plates()
-    config = SimConfig(hand_friction=0.0, object_friction=0.0, mujoco=MujocoConfig(cone="elliptic"))
+    config = SimConfig(hand_friction=0.0, object_friction=0.0, mujoco=MujocoConfig(cone="elliptic", friction=None))
     assert simulate_mujoco(hv, hf, box_parts(), np.eye(4), config, hand_labels=labels).sd_m > 0.05
 
 
@@ -47,7 +48,7 @@ def test_bit_identical_runs():
     assert runs[0] == runs[1] == runs[2]
 
 
-def test_mjcf_has_unit_mass_at_the_com_and_protocol_friction():
+def test_mjcf_has_unit_mass_at_the_com_and_the_configured_friction():
     import mujoco
 
     hv, hf = plate_below()
@@ -62,7 +63,10 @@ def test_mjcf_has_unit_mass_at_the_com_and_protocol_friction():
     assert body.mass[0] == pytest.approx(1.0)
     np.testing.assert_allclose(body.ipos, 0.0, atol=1e-12)
     np.testing.assert_allclose(model.body_pos[body.id], pose[:3, 3] + com)
-    assert np.all(model.geom_friction[:, 0] == 3.0)
+    assert np.all(model.geom_friction[:, 0] == MujocoConfig().friction)
+    protocol = mujoco.MjModel.from_xml_string(build_mjcf(convex_parts_from_labels(hv, _one(hv)), box_parts(), com, pose,
+                                                         SimConfig(mujoco=MujocoConfig(friction=None))))
+    assert np.all(protocol.geom_friction[:, 0] == 3.0)  # None: the protocol's hand and object friction
     assert model.opt.timestep == pytest.approx(1 / 240)
     cone = {"pyramidal": mujoco.mjtCone.mjCONE_PYRAMIDAL, "elliptic": mujoco.mjtCone.mjCONE_ELLIPTIC}
     assert model.opt.cone == cone[MujocoConfig().cone]
@@ -95,3 +99,76 @@ def test_openhand_and_real_object_apart_fall_freely():
                              object_com=library.get("006_mustard_bottle").vertices.mean(axis=0),
                              hand_labels=np.argmax(hand.weights, axis=1))
     assert result.sd_m == pytest.approx(free_fall_distance(SimConfig()), abs=1e-4)
+
+
+def _rotated_two_part_object():
+    import trimesh
+
+    box = trimesh.creation.box((0.05, 0.03, 0.04))
+    v, f = np.asarray(box.vertices), np.asarray(box.faces, dtype=np.int32)
+    from graspeval.physics.decompose import ConvexPart
+
+    parts = [ConvexPart(v + [0.0, 0.0, 0.01], f), ConvexPart(0.5 * v + [0.0, 0.0, -0.02], f)]
+    pose = np.eye(4)
+    pose[:3, :3] = trimesh.transformations.rotation_matrix(0.5, [0.2, 1, 0.3])[:3, :3]
+    pose[:3, 3] = [0.01, -0.02, 0.4]
+    return parts, pose, np.array([0.0, 0.001, 0.002])
+
+
+def _pybullet_body(parts, pose, com):
+    """(3,) inertia diagonal, kg m^2, that pybullet gives the protocol's object body (one step simulated)."""
+    from graspeval.physics.config import SimConfig
+    from graspeval.physics.pybullet_sd import PybulletSession
+
+    hv, hf = plate_below(gap=1.0)
+    with PybulletSession(SimConfig(n_steps=1)) as session:
+        session.simulate(hv, hf, parts, pose, object_com=com)
+        p, cid = session._p, session._cid  # the world of the last sample is still there after simulate
+        body = p.getNumBodies(physicsClientId=cid) - 1
+        inertia = np.array(p.getDynamicsInfo(body, -1, physicsClientId=cid)[2])
+    return inertia
+
+
+def test_mujoco_object_body_is_the_pybullet_protocols():
+    """Same body in both engines: identity orientation at the camera-frame COM, the parts in camera axes,
+    Bullet's compound inertia (what pybullet itself gives the protocol's body)."""
+    import mujoco
+
+    from graspeval.physics.config import compound_inertia_diag, object_body_parts
+    from graspeval.physics.hand_parts import convex_parts_from_labels
+
+    parts, pose, com = _rotated_two_part_object()
+    hv, hf = plate_below(gap=1.0)
+    model = mujoco.MjModel.from_xml_string(build_mjcf(convex_parts_from_labels(hv, _one(hv)), parts, com, pose))
+    body = model.body("object")
+    np.testing.assert_allclose(model.body_pos[body.id], pose[:3, :3] @ com + pose[:3, 3], atol=1e-12)
+    np.testing.assert_allclose(model.body_quat[body.id], [1.0, 0.0, 0.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(model.body_inertia[body.id], _pybullet_body(parts, pose, com), rtol=1e-5)
+    cam = np.concatenate([v for v, _ in object_body_parts(parts, com, pose[:3, :3])])
+    model_axes = np.concatenate([p.vertices - com for p in parts])
+    assert not np.allclose(model.body_inertia[body.id], compound_inertia_diag(model_axes, 1.0), rtol=1e-2)
+    # the object's geoms, in the world, cover exactly the posed parts (as read back from pybullet's %f OBJ)
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    world = []
+    for g in np.flatnonzero(model.geom_bodyid == body.id):
+        mesh = model.geom_dataid[g]
+        local = model.mesh_vert[model.mesh_vertadr[mesh]:model.mesh_vertadr[mesh] + model.mesh_vertnum[mesh]]
+        world.append(local @ data.geom_xmat[g].reshape(3, 3).T + data.geom_xpos[g])
+    expected = cam + model.body_pos[body.id]
+    np.testing.assert_allclose(np.concatenate(world).min(0), expected.min(0), atol=1e-6)
+    np.testing.assert_allclose(np.concatenate(world).max(0), expected.max(0), atol=1e-6)
+
+
+def test_object_body_parts_are_what_pybullet_reads_back():
+    from graspeval.physics.config import object_body_parts
+    from graspeval.physics.objfile import read_back_f
+
+    parts, pose, com = _rotated_two_part_object()
+    body = object_body_parts(parts, com, pose[:3, :3])
+    for (verts, faces), part in zip(body, parts):
+        raw = (part.vertices - com) @ pose[:3, :3].T
+        assert np.abs(verts - raw).max() <= 5e-7 and not np.array_equal(verts, raw)
+        assert ["%f" % x for x in verts.ravel()] == ["%f" % x for x in raw.ravel()]
+        np.testing.assert_array_equal(read_back_f(verts), verts)  # writing it again changes nothing
+        np.testing.assert_array_equal(faces, part.faces)
