@@ -25,11 +25,13 @@ DEMO ?= assets/demo
 TABLE_OUT ?= reports/table
 DEMO_JOBS ?= 2
 
+# The gallery (one process) runs beside the benchmark's first steps.
 demo: $(STAMP)
-	$(VENV)/bin/uvmodel gallery --out reports/assets
+	set -e; $(VENV)/bin/uvmodel gallery --out reports/assets > /dev/null & gallery=$$!; \
 	$(VENV)/bin/uvmodel benchmark --data $(DEMO) --models assets/models --out $(TABLE_OUT) --jobs $(DEMO_JOBS) \
 	  --extra pred_small=$(DEMO)/pred_small.npz --extra pred_medium=$(DEMO)/pred_medium.npz \
-	  --extra pred_large=$(DEMO)/pred_large.npz
+	  --extra pred_large=$(DEMO)/pred_large.npz; \
+	wait $$gallery || { echo "make demo: the gallery failed (uvmodel gallery --out reports/assets)"; exit 1; }
 	@echo "make demo: table $(TABLE_OUT)/table.md; per-row reports $(TABLE_OUT)/evals/<row>/report.html;" \
 	  "comparison $(TABLE_OUT)/compare/compare.html; gallery reports/assets/index.html"
 
