@@ -73,6 +73,7 @@ def main(argv=None) -> None:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--out", type=Path, default=ROOT / "reports" / "sd_convex_study")
     args = parser.parse_args(argv)
+    from graspeval.physics.mujoco_config import MujocoConfig
     from graspeval.sd import SDRunConfig, run_sd
 
     args.out.mkdir(parents=True, exist_ok=True)
@@ -86,7 +87,10 @@ def main(argv=None) -> None:
     eng = doc["sd_crosscheck"]["pairs"]["protocol_vs_mujoco"]
     md = (f"{doc['n_samples']} synthetic grasps (uvmodel.data.grasps, seed {args.seed}) on {', '.join(OBJECTS)}; "
           f"gravity along each grasp's own direction; grasps synthesised without the SD rejection rule, so "
-          f"stable and unstable ones both occur. SD protocol mean {doc['sd_cm']:.2f} cm.\n"
+          f"stable and unstable ones both occur. SD protocol mean {doc['sd_cm']:.2f} cm. Both pybullet runs use the "
+          "current default `obman` body construction (since 2026-12-15, commit 04d514b: one compound in camera axes "
+          "read from a %f OBJ, Bullet's compound inertia), MuJoCo the same body with the calibrated `MujocoConfig` "
+          f"(`{MujocoConfig()}`).\n"
           f"Command: `.venv/bin/python scripts/sd_convex_study.py --n {args.n} --seed {args.seed} "
           f"--workers {args.workers} --out DIR` (resumable; grasp synthesis dominates the time).\n\n"
           "| pair | n | stable/unstable agreement (2 cm) | Pearson r | mean abs diff cm | max abs diff cm |\n"
