@@ -115,14 +115,14 @@ def _rotated_two_part_object():
     return parts, pose, np.array([0.0, 0.001, 0.002])
 
 
-def _pybullet_body(parts, pose, com):
-    """(3,) inertia diagonal, kg m^2, that pybullet gives the protocol's object body (one step simulated)."""
+def _pybullet_body(parts, pose, com, hand_geometry="concave"):
+    """(3,) inertia diagonal, kg m^2, that pybullet gives the object body (one step simulated)."""
     from graspeval.physics.config import SimConfig
     from graspeval.physics.pybullet_sd import PybulletSession
 
     hv, hf = plate_below(gap=1.0)
-    with PybulletSession(SimConfig(n_steps=1)) as session:
-        session.simulate(hv, hf, parts, pose, object_com=com)
+    with PybulletSession(SimConfig(n_steps=1, hand_geometry=hand_geometry)) as session:
+        session.simulate(hv, hf, parts, pose, object_com=com, hand_labels=_one(hv))
         p, cid = session._p, session._cid  # the world of the last sample is still there after simulate
         body = p.getNumBodies(physicsClientId=cid) - 1
         inertia = np.array(p.getDynamicsInfo(body, -1, physicsClientId=cid)[2])
@@ -143,7 +143,10 @@ def test_mujoco_object_body_is_the_pybullet_protocols():
     body = model.body("object")
     np.testing.assert_allclose(model.body_pos[body.id], pose[:3, :3] @ com + pose[:3, 3], atol=1e-12)
     np.testing.assert_allclose(model.body_quat[body.id], [1.0, 0.0, 0.0, 0.0], atol=1e-12)
-    np.testing.assert_allclose(model.body_inertia[body.id], _pybullet_body(parts, pose, com), rtol=1e-5)
+    protocol_inertia = _pybullet_body(parts, pose, com)
+    np.testing.assert_allclose(model.body_inertia[body.id], protocol_inertia, rtol=1e-5)
+    # the cross-check's pybullet run on the convex hand builds the same object body as the protocol run
+    np.testing.assert_array_equal(_pybullet_body(parts, pose, com, "convex"), protocol_inertia)
     cam = np.concatenate([v for v, _ in object_body_parts(parts, com, pose[:3, :3])])
     model_axes = np.concatenate([p.vertices - com for p in parts])
     assert not np.allclose(model.body_inertia[body.id], compound_inertia_diag(model_axes, 1.0), rtol=1e-2)
