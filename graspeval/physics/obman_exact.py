@@ -8,9 +8,10 @@ from pathlib import Path
 
 import numpy as np
 
-from graspeval.physics.config import ERR_MESH, MeshRejectedError, SimConfig, SimResult, check_sim_inputs, make_result
+from graspeval.physics.config import SimConfig, SimResult, check_sim_inputs, make_result
 from graspeval.physics.decompose import DecompositionError
 from graspeval.physics.objfile import write_obj_f
+from graspeval.physics.pybullet_sd import create_collision_shape
 from graspeval.physics.vhacd import VhacdConfig, run_vhacd_file
 
 __all__ = ["OBMAN_EXACT_NOTE", "simulate_obman_exact"]
@@ -25,16 +26,6 @@ OBMAN_EXACT_NOTE = (
     "identity orientation and Bullet's default compound inertia (the box of the whole compound's AABB, camera axes); "
     "SD = |final base position - vertex mean|. The reference called the testVHACD executable; here pybullet.vhacd "
     "with the same parameters. Costs what the reference costs (V-HACD on every sample, about 1-3 s).")
-
-
-def _shape(p, cid: int, **kwargs) -> int:
-    try:
-        sid = p.createCollisionShape(physicsClientId=cid, **kwargs)
-    except p.error as exc:
-        raise MeshRejectedError(ERR_MESH.format(engine="pybullet", what=str(exc))) from exc
-    if sid < 0:
-        raise MeshRejectedError(ERR_MESH.format(engine="pybullet", what="createCollisionShape returned -1"))
-    return sid
 
 
 def _body(p, cid: int, shape: int, mass: float, position: list[float], friction: float, restitution: float) -> int:
@@ -52,10 +43,10 @@ def _step(p, cid: int, config: SimConfig, hand_file: Path, faces: np.ndarray, ob
     p.setPhysicsEngineParameter(numSolverIterations=config.solver_iterations, physicsClientId=cid)
     p.setPhysicsEngineParameter(fixedTimeStep=config.time_step, physicsClientId=cid)
     p.setGravity(*config.gravity_vector.tolist(), physicsClientId=cid)
-    hand = _shape(p, cid, shapeType=p.GEOM_MESH, fileName=str(hand_file), flags=p.GEOM_FORCE_CONCAVE_TRIMESH,
+    hand = create_collision_shape(p, cid, shapeType=p.GEOM_MESH, fileName=str(hand_file), flags=p.GEOM_FORCE_CONCAVE_TRIMESH,
                   indices=faces.reshape(-1).tolist())
     _body(p, cid, hand, 0.0, [0.0, 0.0, 0.0], config.hand_friction, config.hand_restitution)
-    shape = _shape(p, cid, shapeType=p.GEOM_MESH, fileName=str(obj_file))
+    shape = create_collision_shape(p, cid, shapeType=p.GEOM_MESH, fileName=str(obj_file))
     obj = _body(p, cid, shape, config.object_mass, com.tolist(), config.object_friction, config.object_restitution)
     for _ in range(config.n_steps):
         p.stepSimulation(physicsClientId=cid)

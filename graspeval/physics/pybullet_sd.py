@@ -5,6 +5,7 @@ from __future__ import annotations
 import tempfile
 import time
 from collections.abc import Hashable
+from typing import Any
 from pathlib import Path
 
 import numpy as np
@@ -45,6 +46,17 @@ def surface_faces(verts: np.ndarray, faces: np.ndarray) -> np.ndarray:
     tri = verts[faces]
     area2 = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
     return faces[area2 > 0]
+
+
+def create_collision_shape(p: Any, cid: int, **kwargs) -> int:
+    """``p.createCollisionShape`` on client ``cid``; a mesh pybullet refuses raises MeshRejectedError."""
+    try:
+        sid = p.createCollisionShape(physicsClientId=cid, **kwargs)
+    except p.error as exc:
+        raise MeshRejectedError(ERR_MESH.format(engine="pybullet", what=str(exc))) from exc
+    if sid < 0:
+        raise MeshRejectedError(ERR_MESH.format(engine="pybullet", what="createCollisionShape returned -1"))
+    return sid
 
 
 class PybulletSession:
@@ -88,13 +100,7 @@ class PybulletSession:
             self._tmp.cleanup()
 
     def _shape(self, **kwargs) -> int:
-        try:
-            sid = self._p.createCollisionShape(physicsClientId=self._cid, **kwargs)
-        except self._p.error as exc:
-            raise MeshRejectedError(ERR_MESH.format(engine="pybullet", what=str(exc))) from exc
-        if sid < 0:
-            raise MeshRejectedError(ERR_MESH.format(engine="pybullet", what="createCollisionShape returned -1"))
-        return sid
+        return create_collision_shape(self._p, self._cid, **kwargs)
 
     def _centred_parts(self, key: Hashable | None, parts: list[ConvexPart],
                        com: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:

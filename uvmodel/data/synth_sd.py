@@ -106,15 +106,9 @@ class SynthSDSession:
             self._object_shapes.clear()
 
     def _shape(self, **kwargs) -> int:
-        from graspeval.physics.config import ERR_MESH, MeshRejectedError
+        from graspeval.physics.pybullet_sd import create_collision_shape
 
-        try:
-            sid = self._p.createCollisionShape(physicsClientId=self._cid, **kwargs)
-        except self._p.error as exc:
-            raise MeshRejectedError(ERR_MESH.format(engine="pybullet", what=str(exc))) from exc
-        if sid < 0:
-            raise MeshRejectedError(ERR_MESH.format(engine="pybullet", what="createCollisionShape returned -1"))
-        return sid
+        return create_collision_shape(self._p, self._cid, **kwargs)
 
     def _object_shape_ids(self, key: Hashable, parts: list, com: np.ndarray) -> list[int]:
         cached = self._object_shapes.get(key)
