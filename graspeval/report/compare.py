@@ -16,6 +16,7 @@ from graspeval.report.rundir import METRIC_BY_KEY, METRICS, RunData
 
 __all__ = [
     "gate_line",
+    "paired_differences",
     "COMPARE_SCHEMA",
     "CompareConfig",
     "Gate",
@@ -176,7 +177,9 @@ def unique_names(runs: Sequence[RunData]) -> tuple[str, ...]:
         depth += 1
 
 
-def _paired(base: RunData, run: RunData, config: CompareConfig) -> dict[str, Any]:
+def paired_differences(base: RunData, run: RunData, config: CompareConfig = CompareConfig()) -> dict[str, Any]:
+    """Per metric with per-sample values: the paired bootstrap interval of run - base (samples matched on
+    sample_id, the baseline's row order), as compare.json's "paired" holds it."""
     out = {}
     for spec in METRICS:
         if spec.sample_key is None:
@@ -264,7 +267,7 @@ def compare_runs(runs: Sequence[RunData], config: CompareConfig = CompareConfig(
                       "n_boot": config.n_boot, "seed": config.seed, "level": config.level},
         "mismatches": mismatches,
         "differences": {names[i]: _differences(base, runs[i]) for i in others},
-        "paired": {names[i]: _paired(base, runs[i], config) for i in others},
+        "paired": {names[i]: paired_differences(base, runs[i], config) for i in others},
     }
     result["sd_jitter"] = {names[i]: jitter_comparison(base.metrics.get("sd_jitter"), runs[i].metrics.get("sd_jitter"),
                                                        result["differences"][names[i]]["sd_cm"]["diff"]) for i in others}

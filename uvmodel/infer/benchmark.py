@@ -231,17 +231,10 @@ def _step_train(kind: str, data: str, val: str | None, folder: str, preset: str,
 
 
 def _step_maps(checkpoint: str, data: str, target: str, batch_size: int) -> None:
-    from uvmodel.infer.predict import run_predict
-
-    target_p = Path(target)
-    folder = target_p.with_suffix("")
-
-    def make(tmp: Path) -> None:
-        run_predict(Path(checkpoint), Path(data), tmp / "pred.npz", tmp / "maps.npz", None, "cpu", batch_size,
-                    _quiet_console())
-
-    _into(folder, make)
-    os.replace(folder / "maps.npz", target_p)
+    """RGB2UV's maps of a training split (for the VAEs): a prediction step, its maps moved to ``target``."""
+    folder = Path(target).with_suffix("")
+    _step_predict(checkpoint, data, str(folder), True, batch_size)
+    os.replace(folder / "maps.npz", target)
 
 
 STEPS: dict[str, Callable[..., None]] = {"predict": _step_predict, "fit": _step_fit, "refine": _step_refine,
@@ -559,23 +552,20 @@ PATTERN_PAIRS: tuple[tuple[str, str], ...] = (
 
 
 def _paired(a, b, config: BenchmarkConfig) -> dict[str, Any]:
-    """Paired bootstrap of b - a per metric (as graspeval compare computes it), with the relative change."""
+    """graspeval compare's paired intervals of b - a on the table's metrics, with the relative change of the means."""
     import numpy as np
 
-    from graspeval.report.bootstrap import paired_bootstrap_ci
+    from graspeval.report.compare import CompareConfig, paired_differences
     from graspeval.report.rundir import METRIC_BY_KEY
 
+    diffs = paired_differences(a, b, CompareConfig(n_boot=config.n_boot, seed=config.seed))
     out = {}
     for key in PAPER_KEYS + ("contact_iou",):
-        col = METRIC_BY_KEY[key].sample_key
-        va, vb = a.values(col), b.values(col)
-        common = [s for s in va if s in vb]
-        if not common:
+        if key not in diffs:
             continue
-        ci = paired_bootstrap_ci(np.array([vb[s] - va[s] for s in common]), config.n_boot, config.seed).to_json()
-        base = float(np.mean([va[s] for s in common]))
-        ci["rel"] = ci["mean"] / abs(base) if abs(base) > 1e-9 else None
-        out[key] = ci
+        vb = b.values(METRIC_BY_KEY[key].sample_key)
+        base = float(np.mean([v for s, v in a.values(METRIC_BY_KEY[key].sample_key).items() if s in vb]))
+        out[key] = {**diffs[key], "rel": diffs[key]["mean"] / abs(base) if abs(base) > 1e-9 else None}
     return out
 
 
