@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from itertools import chain
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -145,8 +146,8 @@ def _candidates(index: SurfaceIndex, points: np.ndarray, keep: np.ndarray,
     pis, tis = [], []
     for ids, tree, rmax in groups:
         balls = tree.query_ball_point(points, upper + rmax)
-        counts = np.fromiter((len(b) for b in balls), dtype=np.int64, count=len(points))
-        local = np.fromiter((t for b in balls for t in b), dtype=np.int64, count=int(counts.sum()))
+        counts = np.fromiter(map(len, balls), dtype=np.int64, count=len(points))
+        local = np.fromiter(chain.from_iterable(balls), dtype=np.int64, count=int(counts.sum()))
         pis.append(np.repeat(keep, counts))
         tis.append(ids[local])
     return np.concatenate(pis), np.concatenate(tis)
@@ -158,14 +159,16 @@ def surface_distance(
     """Exact (unsigned) distance from each point to the mesh surface, with its closest point.
 
     Each point's distance is bounded above by its exact distance to the triangles of its nearest
-    centroids; only triangles whose bounding sphere comes within that bound are then tested.
+    centroids; only triangles whose bounding sphere (or box) comes within that bound, and within the
+    cap below, are then tested.
 
     Args:
         points: (M, 3) float, metres.
         index: ``build_surface_index`` of the mesh.
-        max_distance_m: metres; points provably farther from the surface are skipped (distance
-            inf) except the single nearest point overall, whose distance is always exact, so the
-            minimum over the points is exact.
+        max_distance_m: metres; the search reaches no farther than the cap max(max_distance_m, the
+            nearest point's upper bound), and a point with no surface within the cap is skipped
+            (distance inf, closest nan, triangle -1). The single nearest point overall is always
+            exact, so the minimum over the points is exact; every finite distance returned is exact.
 
     Returns:
         ``SurfaceDistance``; exact for every point within ``max_distance_m``.
@@ -181,17 +184,22 @@ def surface_distance(
     seed, cdist = seed.reshape(m, k), cdist.reshape(m, k)
     upper, _, _ = _pair_min(points, index.tris, np.repeat(np.arange(m), k), seed.ravel(), m)
     lower = cdist[:, 0] - index.radius.max()  # no triangle is nearer than this
-    keep = np.flatnonzero(lower <= max(max_distance_m, upper.min()))
-    pi, ti = _candidates(index, points[keep], keep, upper[keep])
+    # A point whose distance exceeds the cap is skipped, so no search needs to reach beyond it; the cap
+    # is at least the nearest point's upper bound, which keeps that point exact.
+    cap = max(max_distance_m, float(upper.min()))
+    keep = np.flatnonzero(lower <= cap)
+    reach = np.minimum(upper, cap)
+    pi, ti = _candidates(index, points[keep], keep, reach[keep])
     cand = np.linalg.norm(points[pi] - index.tris[ti].mean(axis=1), axis=1) - index.radius[ti]
     if index.box_lo is not None:  # the box is the tighter bound for long thin triangles
         p = points[pi]
         gap = np.maximum(index.box_lo[ti] - p, 0.0) + np.maximum(p - index.box_hi[ti], 0.0)
         cand = np.maximum(cand, np.linalg.norm(gap, axis=1))
-    ok = cand <= upper[pi]
+    ok = cand <= reach[pi]
     d, q, t = _pair_min(points, index.tris, pi[ok], ti[ok], m)
-    far = np.setdiff1d(np.arange(m), keep)
-    d[far], t[far] = np.inf, -1
+    far = d > cap  # no triangle within the cap: farther than max_distance_m (or never searched)
+    far[np.setdiff1d(np.arange(m), keep)] = True
+    d[far], t[far], q[far] = np.inf, -1, np.nan
     return SurfaceDistance(d, q, t)
 
 

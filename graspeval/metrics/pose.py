@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Literal
 
 import numpy as np
@@ -15,6 +16,7 @@ __all__ = [
     "align",
     "auc_pck",
     "fscore",
+    "fscores",
     "mpjpe",
     "mpvpe",
     "pck_curve",
@@ -156,20 +158,39 @@ def fscore(
     Returns:
         (N,) float64 in [0, 1].
     """
+    return fscores(pred_verts, gt_verts, (threshold_m,), alignment)[:, 0]
+
+
+def fscores(
+    pred_verts: np.ndarray,
+    gt_verts: np.ndarray,
+    thresholds_m: Sequence[float],
+    alignment: Alignment = "none",
+) -> np.ndarray:
+    """``fscore`` at several thresholds, the nearest-point distances computed once per sample.
+
+    Args:
+        pred_verts: (N, V, 3) float, metres. gt_verts: (N, V2, 3) float, metres (V2 == V when aligning).
+        thresholds_m: T distance thresholds, metres. alignment: ``none`` or ``procrustes``.
+
+    Returns:
+        (N, T) float64 in [0, 1].
+    """
     pred = _check_points("pred_verts", pred_verts)
     gt = _check_points("gt_verts", gt_verts, len(pred))
     if alignment not in ("none", "procrustes"):
         raise ValueError(f"alignment: expected 'none' or 'procrustes', got {alignment!r}")
     if alignment == "procrustes":
         pred, gt = align(pred, gt, "procrustes")
-    out = np.zeros(len(pred))
+    out = np.zeros((len(pred), len(thresholds_m)))
     for i in range(len(pred)):
         d_pred, _ = cKDTree(gt[i]).query(pred[i])
         d_gt, _ = cKDTree(pred[i]).query(gt[i])
-        precision = float(np.mean(d_pred < threshold_m))
-        recall = float(np.mean(d_gt < threshold_m))
-        if precision + recall > 0:
-            out[i] = 2.0 * precision * recall / (precision + recall)
+        for j, threshold in enumerate(thresholds_m):
+            precision = float(np.mean(d_pred < threshold))
+            recall = float(np.mean(d_gt < threshold))
+            if precision + recall > 0:
+                out[i, j] = 2.0 * precision * recall / (precision + recall)
     return out
 
 

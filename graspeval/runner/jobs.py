@@ -121,13 +121,13 @@ GEOMETRY_KEYS = ("pd_m", "siv_m3", "in_contact", "min_distance_m", "n_inside", "
 
 def _vertex_accuracy(job: SampleJob) -> dict[str, Any]:
     """MPVPE (absolute, Procrustes) and F-scores, Procrustes-aligned (FreiHAND's headline) and unaligned."""
-    from graspeval.metrics.pose import fscore, mpvpe
+    from graspeval.metrics.pose import fscores, mpvpe
 
     pv, gv = job.hand_verts[None].astype(np.float64), job.gt_verts[None].astype(np.float64)
     out: dict[str, Any] = {"mpvpe_m": float(mpvpe(pv, gv)[0]), "pa_mpvpe_m": float(mpvpe(pv, gv, "procrustes")[0])}
-    for t in FSCORE_THRESHOLDS_M:
-        out[f"f{round(t * 1000)}"] = float(fscore(pv, gv, t, "procrustes")[0])
-        out[f"f{round(t * 1000)}_unaligned"] = float(fscore(pv, gv, t, "none")[0])
+    for suffix, alignment in (("", "procrustes"), ("_unaligned", "none")):
+        for t, f in zip(FSCORE_THRESHOLDS_M, fscores(pv, gv, FSCORE_THRESHOLDS_M, alignment)[0]):
+            out[f"f{round(t * 1000)}{suffix}"] = float(f)
     return out
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import trimesh
 
 from graspeval.geometry.distance import SurfaceIndex, build_surface_index, surface_distance
@@ -50,4 +51,14 @@ def test_size_classes_and_box_bound_keep_distances_exact():
         a, b = surface_distance(points, index, cut), surface_distance(points, plain, cut)
         assert np.array_equal(a.distance, b.distance)
     within = ref <= 0.005
-    np.testing.assert_allclose(surface_distance(points, index, 0.005).distance[within], ref[within], atol=1e-12)
+    cut = surface_distance(points, index, 0.005)
+    np.testing.assert_allclose(cut.distance[within], ref[within], atol=1e-12)
+    # the search stops at the cutoff: a point beyond it is skipped whole (never a finite, inexact distance)
+    found = np.isfinite(cut.distance)
+    assert (found == within).all() and (cut.triangle[~found] == -1).all() and np.isnan(cut.closest[~found]).all()
+    np.testing.assert_allclose(cut.distance[found], ref[found], atol=1e-12)
+    # with every point beyond the cutoff, the nearest one is still exact (the minimum over points is)
+    far = points[ref > 0.02]
+    far_cut = surface_distance(far, index, 0.005)
+    assert np.isfinite(far_cut.distance).sum() >= 1
+    assert far_cut.distance.min() == pytest.approx(ref[ref > 0.02].min(), abs=1e-12)

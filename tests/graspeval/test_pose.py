@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from graspeval.metrics.pose import auc_pck, fscore, mpjpe, mpvpe, pck_curve
+from graspeval.metrics.pose import auc_pck, fscore, fscores, mpjpe, mpvpe, pck_curve
 
 
 def test_translation_by_one_cm():
@@ -61,6 +61,18 @@ def test_fscore_matches_loop_and_extremes():
     np.testing.assert_allclose(fscore(gt, gt, 0.005), 1.0)
     np.testing.assert_allclose(fscore(gt + 1.0, gt, 0.005), 0.0)
     np.testing.assert_allclose(fscore(2.0 * gt + 1.0, gt, 0.005, "procrustes"), 1.0)
+
+
+def test_fscores_equal_fscore_at_each_threshold():
+    rng = np.random.default_rng(3)
+    gt = rng.normal(scale=0.05, size=(3, 60, 3))
+    pred = gt + rng.normal(scale=0.006, size=gt.shape)
+    thresholds = (0.002, 0.005, 0.015)
+    for alignment in ("none", "procrustes"):
+        many = fscores(pred, gt, thresholds, alignment)
+        assert many.shape == (3, 3) and len(np.unique(many)) > 3
+        for j, t in enumerate(thresholds):
+            assert np.array_equal(many[:, j], fscore(pred, gt, t, alignment))
 
 
 def test_auc_extremes_and_trapezoid():
