@@ -118,14 +118,14 @@ def step_model(model, config: SimConfig = SimConfig()) -> tuple[np.ndarray, np.n
 
 def compile_scene(hand_verts: np.ndarray, hand_faces: np.ndarray, object_parts: list[ConvexPart],
                   object_pose: np.ndarray, config: SimConfig = SimConfig(), *, object_com: np.ndarray | None = None,
-                  hand_labels: np.ndarray | None = None):
+                  hand_labels: np.ndarray | None = None, hand_parts: list[ConvexPart] | None = None):
     """The compiled ``mujoco.MjModel`` of one sample (arguments as ``simulate_mujoco``); MeshRejectedError when
     MuJoCo refuses a mesh or the hand has no solid part."""
     import mujoco
 
     verts, faces, pose = check_sim_inputs(hand_verts, hand_faces, object_parts, object_pose)
     com = object_com_model(object_parts, object_com)
-    hand = hand_convex_parts(verts, faces, labels=hand_labels)
+    hand = hand_convex_parts(verts, faces, labels=hand_labels) if hand_parts is None else hand_parts
     if not hand:
         raise MeshRejectedError(ERR_MESH.format(engine="mujoco", what="hand has no solid convex part"))
     try:
@@ -137,8 +137,12 @@ def compile_scene(hand_verts: np.ndarray, hand_faces: np.ndarray, object_parts: 
 def simulate_mujoco(hand_verts: np.ndarray, hand_faces: np.ndarray, object_parts: list[ConvexPart],
                     object_pose: np.ndarray, config: SimConfig = SimConfig(), *,
                     object_com: np.ndarray | None = None,
-                    hand_labels: np.ndarray | None = None) -> SimResult:
+                    hand_labels: np.ndarray | None = None,
+                    hand_parts: list[ConvexPart] | None = None) -> SimResult:
     """SD of one sample in MuJoCo; same arguments as ``simulate_pybullet``.
+
+    hand_parts: the hand's convex parts if already made (``hand_convex_parts(hand_verts, hand_faces,
+    labels=hand_labels)``, as the SD hook shares them with the convex-hand pybullet run); None: made here.
 
     The hand is always convex parts (``hand_labels`` or surface clusters); ``config.hand_geometry``
     does not apply and the result says "convex".
@@ -157,7 +161,7 @@ def simulate_mujoco(hand_verts: np.ndarray, hand_faces: np.ndarray, object_parts
     """
     start = time.perf_counter()
     model = compile_scene(hand_verts, hand_faces, object_parts, object_pose, config, object_com=object_com,
-                          hand_labels=hand_labels)
+                          hand_labels=hand_labels, hand_parts=hand_parts)
     com_start, com_end, quat = step_model(model, config)
     conf = dataclasses.replace(config, hand_geometry="convex")
     return make_result("mujoco", conf, com_start, com_end, quat, time.perf_counter() - start)

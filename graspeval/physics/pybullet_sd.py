@@ -117,8 +117,8 @@ class PybulletSession:
         write_parts_obj_f(path, [(v @ rot.T, f) for v, f in centred])
         return self._shape(shapeType=self._p.GEOM_MESH, fileName=str(path))
 
-    def _hand_shape_ids(self, verts: np.ndarray, faces: np.ndarray,
-                        hand_labels: np.ndarray | None) -> list[int]:
+    def _hand_shape_ids(self, verts: np.ndarray, faces: np.ndarray, hand_labels: np.ndarray | None,
+                        hand_parts: list[ConvexPart] | None = None) -> list[int]:
         if self.config.hand_geometry == "concave":
             faces = surface_faces(verts, faces)
             if not len(faces):
@@ -127,7 +127,7 @@ class PybulletSession:
             write_obj_f(path, verts, faces)
             return [self._shape(shapeType=self._p.GEOM_MESH, fileName=str(path),
                                 flags=self._p.GEOM_FORCE_CONCAVE_TRIMESH)]
-        parts = hand_convex_parts(verts, faces, labels=hand_labels)
+        parts = hand_convex_parts(verts, faces, labels=hand_labels) if hand_parts is None else hand_parts
         if not parts:
             raise MeshRejectedError(ERR_MESH.format(engine="pybullet", what="hand has no solid convex part"))
         return [self._shape(shapeType=self._p.GEOM_MESH, vertices=part.vertices.tolist()) for part in parts]
@@ -149,11 +149,15 @@ class PybulletSession:
 
     def simulate(self, hand_verts: np.ndarray, hand_faces: np.ndarray, object_parts: list[ConvexPart],
                  object_pose: np.ndarray, *, object_key: Hashable | None = None,
-                 object_com: np.ndarray | None = None, hand_labels: np.ndarray | None = None) -> SimResult:
+                 object_com: np.ndarray | None = None, hand_labels: np.ndarray | None = None,
+                 hand_parts: list[ConvexPart] | None = None) -> SimResult:
         """Simulate one sample; see ``simulate_pybullet`` for the arguments.
 
         object_key: any hashable naming the object (its id); its parts are centred on the centre of mass
         once per session and reused. Pass None to prepare them afresh.
+        hand_parts: with ``hand_geometry == "convex"``, the hand's convex parts if already made
+        (``hand_convex_parts(hand_verts, hand_faces, labels=hand_labels)``, shared with the MuJoCo run);
+        None: made here. Ignored for the concave hand.
         """
         if self._cid is None:
             raise RuntimeError("PybulletSession is closed")
@@ -163,7 +167,7 @@ class PybulletSession:
         rot = pose[:3, :3]
         com_start = rot @ com + pose[:3, 3]
         self._reset_world()
-        self._create_hand(self._hand_shape_ids(verts, faces, hand_labels))
+        self._create_hand(self._hand_shape_ids(verts, faces, hand_labels, hand_parts))
         obj = self._create_object(self._object_shape(self._centred_parts(object_key, object_parts, com), rot),
                                   com_start)
         for _ in range(self.config.n_steps):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -175,6 +176,7 @@ class SDSimulator:
     def __call__(self, hand_verts: np.ndarray, hand_faces: np.ndarray, model: Any,
                  object_pose: np.ndarray) -> dict[str, Any]:
         """SD of one sample. hand_verts: (V, 3) metres, camera frame; model: ObjectModel; object_pose: (4, 4)."""
+        from graspeval.physics.hand_parts import hand_convex_parts
         from graspeval.physics.mujoco_sd import simulate_mujoco
 
         parts, com = _object_parts(model, self.protocol_name, self.cache_dir)
@@ -197,11 +199,13 @@ class SDSimulator:
         if "pybullet" in self.engines:
             runs.append(("sd_cm", "pybullet", lambda: protocol_run(hand_verts, object_pose)))
         if "mujoco" in self.engines:
+            # the convex hand, made once for both engines (inside each run's try: a failure is each run's)
+            hulls = functools.cache(lambda: hand_convex_parts(hand_verts, hand_faces, labels=labels))
             if not self.screening:
                 runs.append(("sd_convex_hand_cm", "pybullet convex hand", lambda: _session(convex).simulate(
-                    *args, object_key=key, object_com=com, hand_labels=labels)))
+                    *args, object_key=key, object_com=com, hand_labels=labels, hand_parts=hulls())))
             runs.append(("sd_mujoco_cm", "mujoco", lambda: simulate_mujoco(
-                *args, convex, object_com=com, hand_labels=labels)))
+                *args, convex, object_com=com, hand_labels=labels, hand_parts=hulls())))
         for name, engine, run in runs:
             try:
                 out[name] = 100.0 * run().sd_m
