@@ -10,9 +10,11 @@ import numpy as np
 __all__ = [
     "InsideMethod",
     "INSIDE_METHODS",
+    "LineGrid",
     "WindingClusters",
     "build_winding_clusters",
     "contains",
+    "line_grid",
     "line_hits",
     "ray_crossings",
     "winding_number",
@@ -228,8 +230,48 @@ def _hits_for_pairs(lines_uv, li, tri_uv, tri_w, ti):
     return li[k], coord, sign[k].astype(np.int8)
 
 
+@dataclass(frozen=True, eq=False)
+class LineGrid:
+    """A mesh's triangles bucketed on a 2-D grid across ``axis``, for the crossings of axis-parallel lines.
+
+    Built by ``line_grid``; one built from the mesh alone serves every set of lines inside the mesh's
+    bounding box (``covers``) with the same crossings as a grid built for those lines.
+    tri_uv: (F, 3, 2) float64 metres, the triangles on the two other axes; tri_w: (F, 3) along ``axis``;
+    lo, hi: (2,) the grid's extent; cell: (2,) cell size; n: cells per side; tri_of_cell, start: CSR map.
+    """
+
+    axis: int
+    tri_uv: np.ndarray
+    tri_w: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+    cell: np.ndarray
+    n: int
+    tri_of_cell: np.ndarray
+    start: np.ndarray
+
+    def covers(self, lines_uv: np.ndarray) -> bool:
+        """True when every line lies within the extent (the grid is then the one built for them)."""
+        return bool(len(lines_uv) == 0 or ((lines_uv.min(0) >= self.lo).all() and (lines_uv.max(0) <= self.hi).all()))
+
+
+def line_grid(vertices: np.ndarray, faces: np.ndarray, axis: int, lines_uv: np.ndarray | None = None) -> LineGrid:
+    """The ``LineGrid`` of a mesh (F >= 1) across ``axis``, its extent the triangles' and the lines' (L, 2) if given."""
+    vertices, faces = _check_mesh(vertices, faces)
+    uv_axes = [k for k in range(3) if k != axis]
+    tris = vertices[faces]
+    tri_uv, tri_w = tris[..., uv_axes], tris[..., axis]
+    lo, hi = tri_uv.reshape(-1, 2).min(0), tri_uv.reshape(-1, 2).max(0)
+    if lines_uv is not None and len(lines_uv):
+        lo, hi = np.minimum(lo, lines_uv.min(0)), np.maximum(hi, lines_uv.max(0))
+    n = int(np.clip(np.sqrt(len(faces)), 4, 256))
+    cell = np.maximum(hi - lo, 1e-12) / n * (1 + 1e-9)
+    tri_of_cell, start = _bucket_triangles(tri_uv, lo, cell, (n, n))
+    return LineGrid(axis, tri_uv, tri_w, lo, hi, cell, n, tri_of_cell, start)
+
+
 def line_hits(
-    lines_uv: np.ndarray, vertices: np.ndarray, faces: np.ndarray, axis: int
+    lines_uv: np.ndarray, vertices: np.ndarray, faces: np.ndarray, axis: int, grid: LineGrid | None = None
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Every crossing of axis-parallel lines with a mesh, by bucketing triangles on a 2-D grid.
 
@@ -238,26 +280,24 @@ def line_hits(
         vertices: (V, 3) float, metres.
         faces: (F, 3) int.
         axis: 0, 1 or 2, the direction of the lines.
+        grid: optional ``line_grid(vertices, faces, axis)`` kept with the mesh; used when it covers the
+            lines (else a grid is built for them), with the same result.
 
     Returns:
         line (H,) int64, which line; coord (H,) float64 metres, where along ``axis``; sign (H,)
         int8, +1 where the face's normal has a positive ``axis`` component, else -1.
     """
-    vertices, faces = _check_mesh(vertices, faces)
     lines_uv = np.asarray(lines_uv, dtype=np.float64).reshape(-1, 2)
-    uv_axes = [k for k in range(3) if k != axis]
-    tris = vertices[faces]
-    tri_uv, tri_w = tris[..., uv_axes], tris[..., axis]
     empty = (np.zeros(0, np.int64), np.zeros(0), np.zeros(0, np.int8))
-    if len(lines_uv) == 0 or len(faces) == 0:
+    if grid is None or grid.axis != axis or not grid.covers(lines_uv):
+        vertices, faces = _check_mesh(vertices, faces)
+        if len(lines_uv) == 0 or len(faces) == 0:
+            return empty
+        grid = line_grid(vertices, faces, axis, lines_uv)
+    elif len(lines_uv) == 0:
         return empty
-    lo = np.minimum(tri_uv.reshape(-1, 2).min(0), lines_uv.min(0))
-    hi = np.maximum(tri_uv.reshape(-1, 2).max(0), lines_uv.max(0))
-    n = int(np.clip(np.sqrt(len(faces)), 4, 256))
-    shape = (n, n)
-    cell = np.maximum(hi - lo, 1e-12) / n * (1 + 1e-9)
-    tri_of_cell, start = _bucket_triangles(tri_uv, lo, cell, shape)
-    ij = np.clip(((lines_uv - lo) / cell).astype(np.int64), 0, n - 1)
+    n, start, tri_of_cell = grid.n, grid.start, grid.tri_of_cell
+    ij = np.clip(((lines_uv - grid.lo) / grid.cell).astype(np.int64), 0, n - 1)
     cid = ij[:, 0] * n + ij[:, 1]
     count = start[cid + 1] - start[cid]
     out = []
@@ -267,14 +307,14 @@ def line_hits(
         li = np.repeat(np.arange(s, e), count[s:e])
         local = np.arange(len(li)) - np.repeat(np.cumsum(count[s:e]) - count[s:e], count[s:e])
         ti = tri_of_cell[start[cid[li]] + local]
-        out.append(_hits_for_pairs(lines_uv, li, tri_uv, tri_w, ti))
+        out.append(_hits_for_pairs(lines_uv, li, grid.tri_uv, grid.tri_w, ti))
     if not out:
         return empty
     return tuple(np.concatenate(x) for x in zip(*out))
 
 
 def ray_crossings(
-    points: np.ndarray, vertices: np.ndarray, faces: np.ndarray, axis: int = 0
+    points: np.ndarray, vertices: np.ndarray, faces: np.ndarray, axis: int = 0, grid: LineGrid | None = None
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Crossings of the line through each point parallel to ``axis``, split at the point.
 
@@ -283,6 +323,7 @@ def ray_crossings(
         vertices: (V, 3) float, metres.
         faces: (F, 3) int.
         axis: 0, 1 or 2.
+        grid: optional ``line_grid(vertices, faces, axis)`` (see ``line_hits``).
 
     Returns:
         n_ahead (M,) int64, crossings on the +axis ray; signed_ahead (M,) int64, their sum of
@@ -291,7 +332,7 @@ def ray_crossings(
     """
     points = _check_points(points)
     uv_axes = [k for k in range(3) if k != axis]
-    li, coord, sign = line_hits(points[:, uv_axes], vertices, faces, axis)
+    li, coord, sign = line_hits(points[:, uv_axes], vertices, faces, axis, grid)
     ahead = coord > points[li, axis]
     m = len(points)
     n_ahead = np.bincount(li[ahead], minlength=m)
@@ -306,6 +347,7 @@ def contains(
     faces: np.ndarray,
     method: InsideMethod = "winding",
     clusters: WindingClusters | None = None,
+    z_grid: LineGrid | None = None,
 ) -> np.ndarray:
     """Which points lie inside a mesh.
 
@@ -322,6 +364,7 @@ def contains(
         faces: (F, 3) int, outward triangles.
         method: ``winding`` or ``ray-parity``.
         clusters: optional precomputed ``build_winding_clusters(vertices, faces)``.
+        z_grid: optional precomputed ``line_grid(vertices, faces, 2)`` (the winding method's z lines).
 
     Returns:
         (M,) bool.
@@ -341,7 +384,7 @@ def contains(
         n_ahead, _, _ = ray_crossings(points[cand], vertices, faces, axis=0)
         out[cand] = n_ahead % 2 == 1
         return out
-    _, signed_ahead, signed_total = ray_crossings(points[cand], vertices, faces, axis=2)
+    _, signed_ahead, signed_total = ray_crossings(points[cand], vertices, faces, axis=2, grid=z_grid)
     out[cand] = signed_ahead >= 1
     open_line = np.flatnonzero(signed_total != 0)
     if len(open_line):

@@ -8,7 +8,7 @@ from typing import Literal, Mapping
 import numpy as np
 
 from graspeval.geometry.distance import build_surface_index, surface_distance
-from graspeval.geometry.inside import build_winding_clusters, contains
+from graspeval.geometry.inside import LineGrid, build_winding_clusters, contains, line_grid
 from graspeval.geometry.reference_inside import reference_ray_contains, trimesh_ray_contains
 from graspeval.geometry.voxel import SolidVoxels, count_inside, pose_points, solid_voxelize, surface_voxel_points
 from graspeval.metrics.contact import contact_vertices, in_contact
@@ -118,6 +118,7 @@ class ObjectGeometry:
         self.surface = build_surface_index(self.vertices, self.faces)
         self.clusters = build_winding_clusters(self.vertices, self.faces)
         self._solid: dict[int, SolidVoxels] = {}
+        self._z_grid: LineGrid | None = None  # the inside test's z-line buckets, made on first use
 
     def solid_voxels(self, resolution: int = 80) -> SolidVoxels:
         """The object's solid voxelisation at ``resolution``^3 (cached)."""
@@ -127,7 +128,9 @@ class ObjectGeometry:
 
     def inside(self, points: np.ndarray, method: str = "winding") -> np.ndarray:
         """(M,) bool, ``contains`` of (M, 3) points (metres) with the cached clusters."""
-        return contains(points, self.vertices, self.faces, method, self.clusters)
+        if self._z_grid is None:
+            self._z_grid = line_grid(self.vertices, self.faces, 2)
+        return contains(points, self.vertices, self.faces, method, self.clusters, self._z_grid)
 
 
 def _check_hand(hand_verts: np.ndarray, hand_faces: np.ndarray | None = None, name: str = "hand_faces_closed") -> np.ndarray:

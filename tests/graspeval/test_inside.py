@@ -7,6 +7,8 @@ import trimesh
 from graspeval.geometry.inside import (
     build_winding_clusters,
     contains,
+    line_grid,
+    line_hits,
     ray_crossings,
     winding_number,
     winding_number_exact,
@@ -127,6 +129,28 @@ def test_columns_match_pointwise(sphere):
     assert (grid.ravel() == exact).all()
     holed = inside_on_columns(cols, z, sphere.vertices, sphere.faces[1:])
     assert (holed.ravel() == (winding_number_exact(pts, sphere.vertices, sphere.faces[1:]) >= 0.5)).all()
+
+
+def test_a_kept_line_grid_gives_the_same_crossings_and_inside_test():
+    # an open, dented mesh: some z lines see an unclosed surface and go to the winding-number fallback
+    mesh = trimesh.creation.icosphere(subdivisions=3, radius=R)
+    mesh.vertices[mesh.vertices[:, 0] > 0.03] *= 0.7
+    faces = mesh.faces[np.arange(len(mesh.faces)) % 97 != 0]
+    rng = np.random.default_rng(4)
+    points = rng.uniform(-1.3 * R, 1.3 * R, size=(600, 3))
+    grid = line_grid(mesh.vertices, faces, 2)
+    fresh = contains(points, mesh.vertices, faces, "winding")
+    assert 50 < fresh.sum() < 550
+    assert np.array_equal(contains(points, mesh.vertices, faces, "winding", z_grid=grid), fresh)
+    inside_box = points[(np.abs(points) <= R * 0.99).all(axis=1)][:, :2]
+    for a, b in zip(line_hits(inside_box, mesh.vertices, faces, 2, grid), line_hits(inside_box, mesh.vertices, faces, 2)):
+        assert np.array_equal(a, b)
+    # lines beyond the grid's extent (or across another axis) are not served by it: a grid is built for them
+    assert not grid.covers(points[:, :2])
+    for a, b in zip(line_hits(points[:, :2], mesh.vertices, faces, 2, grid), line_hits(points[:, :2], mesh.vertices, faces, 2)):
+        assert np.array_equal(a, b)
+    for a, b in zip(line_hits(points[:, 1:], mesh.vertices, faces, 0, grid), line_hits(points[:, 1:], mesh.vertices, faces, 0)):
+        assert np.array_equal(a, b)
 
 
 def test_bad_input_raises(sphere):
