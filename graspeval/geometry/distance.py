@@ -139,12 +139,15 @@ def _pair_min(points, tris, pi, ti, m):
     return best_d, best_q, best_t
 
 
+def _groups(index: SurfaceIndex) -> tuple[tuple[np.ndarray, cKDTree, float], ...]:
+    return index.groups or ((np.arange(len(index.tris)), index.centroid_tree, float(index.radius.max())),)
+
+
 def _candidates(index: SurfaceIndex, points: np.ndarray, keep: np.ndarray,
                 upper: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(point ids, triangle ids) of every triangle whose bounding sphere may come within ``upper``."""
-    groups = index.groups or ((np.arange(len(index.tris)), index.centroid_tree, float(index.radius.max())),)
     pis, tis = [], []
-    for ids, tree, rmax in groups:
+    for ids, tree, rmax in _groups(index):
         balls = tree.query_ball_point(points, upper + rmax)
         counts = np.fromiter(map(len, balls), dtype=np.int64, count=len(points))
         local = np.fromiter(chain.from_iterable(balls), dtype=np.int64, count=int(counts.sum()))
@@ -180,19 +183,32 @@ def surface_distance(
     if m == 0:
         return SurfaceDistance(np.zeros(0), np.zeros((0, 3)), np.zeros(0, np.int64))
     k = min(_SEED_TRIANGLES, n_tri)
-    cdist, seed = index.centroid_tree.query(points, k=k)
-    seed, cdist = seed.reshape(m, k), cdist.reshape(m, k)
-    upper, _, _ = _pair_min(points, index.tris, np.repeat(np.arange(m), k), seed.ravel(), m)
-    lower = cdist[:, 0] - index.radius.max()  # no triangle is nearer than this
-    # A point whose distance exceeds the cap is skipped, so no search needs to reach beyond it; the cap
-    # is at least the nearest point's upper bound, which keeps that point exact.
-    cap = max(max_distance_m, float(upper.min()))
+    if np.isfinite(max_distance_m):
+        # per size class, the nearest centroid less the class's largest radius: no triangle is nearer
+        lower = np.full(m, np.inf)
+        for _, tree, rmax in _groups(index):
+            lower = np.minimum(lower, tree.query(points)[0] - rmax)
+        # upper bounds only where the cutoff may be reached (else at the point that may come nearest):
+        # the cap they give is at least the nearest point's distance, which keeps that point exact
+        seeded = np.flatnonzero(lower <= max_distance_m)
+        if not len(seeded):
+            seeded = np.array([int(np.argmin(lower))])
+    else:
+        seeded = np.arange(m)
+    _, seed = index.centroid_tree.query(points[seeded], k=k)
+    upper_seeded, _, _ = _pair_min(points[seeded], index.tris, np.repeat(np.arange(len(seeded)), k),
+                                   seed.reshape(len(seeded), k).ravel(), len(seeded))
+    if not np.isfinite(max_distance_m):
+        lower = np.full(m, -np.inf)  # every point is searched
+    # A point whose distance exceeds the cap is skipped, so no search needs to reach beyond it.
+    cap = max(max_distance_m, float(upper_seeded.min()))
     keep = np.flatnonzero(lower <= cap)
-    reach = np.minimum(upper, cap)
+    reach = np.full(m, cap)
+    reach[seeded] = np.minimum(upper_seeded, cap)
     pi, ti = _candidates(index, points[keep], keep, reach[keep])
-    cand = np.linalg.norm(points[pi] - index.tris[ti].mean(axis=1), axis=1) - index.radius[ti]
+    p = points[pi]
+    cand = np.linalg.norm(p - index.centroid_tree.data[ti], axis=1) - index.radius[ti]
     if index.box_lo is not None:  # the box is the tighter bound for long thin triangles
-        p = points[pi]
         gap = np.maximum(index.box_lo[ti] - p, 0.0) + np.maximum(p - index.box_hi[ti], 0.0)
         cand = np.maximum(cand, np.linalg.norm(gap, axis=1))
     ok = cand <= reach[pi]
