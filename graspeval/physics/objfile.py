@@ -9,9 +9,11 @@ import numpy as np
 __all__ = ["read_back_f", "write_obj_f", "write_parts_obj_f"]
 
 
-def _lines(verts: np.ndarray, faces: np.ndarray, first: int) -> list[str]:
-    lines = ["v %f %f %f" % (x, y, z) for x, y, z in np.asarray(verts).tolist()]
-    return lines + ["f %d %d %d" % (a, b, c) for a, b, c in (np.asarray(faces) + first).tolist()]
+def _text(verts: np.ndarray, faces: np.ndarray, first: int) -> str:
+    """'v %f %f %f' lines, then 'f %d %d %d' lines (indices from ``first``), each ending in a newline."""
+    v = np.asarray(verts, dtype=np.float64).reshape(-1, 3)
+    f = (np.asarray(faces) + first).reshape(-1, 3)
+    return ("v %f %f %f\n" * len(v)) % tuple(v.ravel().tolist()) + ("f %d %d %d\n" * len(f)) % tuple(f.ravel().tolist())
 
 
 def read_back_f(values: np.ndarray) -> np.ndarray:
@@ -25,7 +27,7 @@ def read_back_f(values: np.ndarray) -> np.ndarray:
 
 def write_obj_f(path: Path, verts: np.ndarray, faces: np.ndarray) -> None:
     """One mesh: vertices with ``%f`` (6 decimals), faces 1-based. verts: (V, 3) float, metres; faces: (F, 3) int."""
-    Path(path).write_text("\n".join(_lines(verts, faces, 1)) + "\n")
+    Path(path).write_text(_text(verts, faces, 1))
 
 
 def write_parts_obj_f(path: Path, parts: list[tuple[np.ndarray, np.ndarray]]) -> None:
@@ -34,10 +36,9 @@ def write_parts_obj_f(path: Path, parts: list[tuple[np.ndarray, np.ndarray]]) ->
     parts: [(verts (P, 3) float metres, faces (T, 3) int indexing that part's verts)]. pybullet loads such a
     file by ``fileName`` as one compound of convex hulls, one hull per group.
     """
-    lines: list[str] = []
+    chunks: list[str] = []
     first = 1
     for k, (verts, faces) in enumerate(parts):
-        lines.append(f"o convex_{k}")
-        lines += _lines(verts, faces, first)
+        chunks.append(f"o convex_{k}\n" + _text(verts, faces, first))
         first += len(verts)
-    Path(path).write_text("\n".join(lines) + "\n")
+    Path(path).write_text("".join(chunks))
