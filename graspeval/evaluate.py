@@ -36,6 +36,7 @@ class EvaluateConfig:
     sd_jitter: int = 0  # K extra pybullet runs per sample with the scene translated (graspeval.physics.jitter)
     seed: int = 0  # the jitter offsets' seed
     sd_protocol: str = "obman"  # SD protocol: obman | obman-vhacd | obman-exact (graspeval.physics.simulator)
+    sd_engines: tuple[str, ...] = ("pybullet", "mujoco")  # pybullet SD and the MuJoCo cross-check (--engines)
 
 
 def _read(path: Path, config: EvaluateConfig) -> HandSet:
@@ -237,7 +238,7 @@ def evaluate(pred_path: str | Path, out_dir: str | Path, gt_path: str | Path | N
         from graspeval.physics.simulator import make_simulator
 
         simulator = make_simulator(pred.hand_model, config.mano_dir, jitter=config.sd_jitter, seed=config.seed,
-                                   protocol=config.sd_protocol)
+                                   protocol=config.sd_protocol, engines=config.sd_engines)
     if scope[0] == "full":
         faces, faces_closed, closed, topo = _closed_faces(pred, config.mano_dir)
     else:  # no penetration, contact or simulation: the mesh's faces are not needed

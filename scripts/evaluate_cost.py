@@ -1,11 +1,12 @@
-"""Where the time of `graspeval evaluate` goes: CPU per demo sample of each part, the report, and the whole run.
+"""Where the time of `graspeval evaluate` goes: CPU per demo sample of each part, and whole runs of N samples.
 
-Usage: python scripts/evaluate_cost.py --out DIR [--n 200] [--workers 2] [--write]
+Usage: python scripts/evaluate_cost.py --out DIR [--n 5000] [--workers 2] [--write]
 
-Measures, one process, on assets/demo's pred_medium against its ground truth: the SD hook (pybullet protocol,
-pybullet on the convex hand, MuJoCo with its hand hulls and MJCF text) part by part, the per-sample job without
-simulation (PD, SIV, contact, accuracy), and the report; then the demo split tiled to ``--n`` samples through
-`graspeval evaluate --workers W` (wall and CPU of the whole run), and what that gives for 5,000 samples.
+Measures, one process, warm (objects loaded, one warm-up call), on assets/demo's pred_medium against its ground
+truth: the SD hook part by part (pybullet protocol, pybullet on the convex hand, MuJoCo: hulls, MJCF text,
+compile, steps) and the per-sample job without simulation (PD, SIV, contact, accuracy). Then the demo split
+tiled to ``--n`` samples through `graspeval evaluate --workers W` as a user runs it (every metric, the report),
+once with both engines and once with ``--engines pybullet``: wall and CPU of each whole run.
 With --write, the section "graspeval evaluate: where the time goes" of reports/benchmarks.md.
 """
 
@@ -44,7 +45,7 @@ def sd_parts() -> dict[str, float]:
     from graspeval.io.schema import read_hand_set
     from graspeval.physics.config import object_com_model
     from graspeval.physics.hand_parts import hand_convex_parts
-    from graspeval.physics.mujoco_sd import build_mjcf, simulate_mujoco
+    from graspeval.physics.mujoco_sd import build_mjcf, simulate_mujoco, step_model
     from graspeval.physics.pybullet_sd import PybulletSession
     from graspeval.physics.simulator import make_simulator
 
@@ -75,9 +76,31 @@ def sd_parts() -> dict[str, float]:
     out["  hand hulls (made again for MuJoCo)"] = _cpu_ms(
         lambda i: hand_convex_parts(verts[i], faces, labels=sim.hand_labels), n)
     hulls = [hand_convex_parts(v, faces, labels=sim.hand_labels) for v in verts]
+    xml = [build_mjcf(hulls[i], parts[models[i].object_id], object_com_model(
+        parts[models[i].object_id], com[models[i].object_id]), poses[i], convex) for i in range(n)]
     out["  MJCF text"] = _cpu_ms(lambda i: build_mjcf(hulls[i], parts[models[i].object_id], object_com_model(
         parts[models[i].object_id], com[models[i].object_id]), poses[i], convex), n)
+    import mujoco
+
+    out["  MuJoCo compile"] = _cpu_ms(lambda i: mujoco.MjModel.from_xml_string(xml[i]), n)
+    compiled = [mujoco.MjModel.from_xml_string(x) for x in xml]
+    out["  MuJoCo steps"] = _cpu_ms(lambda i: step_model(compiled[i], convex), n)
     return out
+
+
+def job_cpu_ms() -> float:
+    """CPU ms per demo sample of the job without simulation (PD, SIV, contact, accuracy), warm, one process."""
+    from graspeval import evaluate as ev
+    from graspeval.runner.jobs import WorkerSpec, run_job
+
+    config = ev.EvaluateConfig(simulate=False)
+    pred, gt, _ = ev._load_inputs(DEMO / "pred_medium.npz", DEMO / "gt.npz", config)
+    faces, closed, _, topo = ev._closed_faces(pred, None)
+    jobs = ev._jobs(pred, gt, ev._joints(pred, topo), ev._joints(gt, topo), set())
+    spec = WorkerSpec(hand_faces=faces, hand_faces_closed=closed)
+    for job in jobs:  # every object's geometry built once, as a long run's workers hold them
+        run_job(spec, job)
+    return _cpu_ms(lambda i: run_job(spec, jobs[i]), len(jobs))
 
 
 def _tile(n: int, out: Path) -> None:
@@ -103,43 +126,37 @@ def _run(cmd: list[str]) -> tuple[float, float]:
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, required=True)
-    parser.add_argument("--n", type=int, default=200)
+    parser.add_argument("--n", type=int, default=5000)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--write", action="store_true")
     args = parser.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     load_before = os.getloadavg()[0]
     parts = sd_parts()
+    job = job_cpu_ms()
     _tile(args.n, args.out)
     exe = str(Path(sys.executable).parent / "graspeval")
-    common = [args.out / "pred_medium.npz", "--gt", args.out / "gt.npz"]
+    common = [args.out / "pred_medium.npz", "--gt", args.out / "gt.npz", "--workers", str(args.workers),
+              "--no-progress"]
     runs = {}
-    for label, extra in (("no simulation, 1 worker", ["--no-sim", "--workers", "1"]),
-                         (f"everything, {args.workers} workers", ["--workers", str(args.workers)])):
-        run_dir = args.out / label.replace(" ", "_").replace(",", "")
+    for label, extra in (("both engines (default)", []), ("--engines pybullet", ["--engines", "pybullet"])):
+        run_dir = args.out / ("both" if not extra else "pybullet")
         shutil.rmtree(run_dir, ignore_errors=True)
         runs[label] = _run([exe, "evaluate", *map(str, common), "--out", str(run_dir), *extra])
-    report_dir = args.out / f"everything_{args.workers}_workers"
-    runs["graspeval report DIR (rebuild)"] = _run([exe, "report", str(report_dir)])
-    runs["report of the --no-sim run"] = _run([exe, "report", str(args.out / "no_simulation_1_worker")])
-    nosim_wall, nosim_cpu = runs["no simulation, 1 worker"]
-    job_cpu = nosim_cpu - runs["report of the --no-sim run"][1]
-    report_wall = runs["graspeval report DIR (rebuild)"][0]
-    per_sample = (runs[f"everything, {args.workers} workers"][0] - report_wall) / args.n
-    sum_cpu = parts["SD hook, all three runs"] + 1000 * job_cpu / args.n
-    all_wall, all_cpu = runs[f"everything, {args.workers} workers"]
+    runs["graspeval report DIR (rebuilt)"] = _run([exe, "report", str(args.out / "both")])
     rows = "".join(f"| {k} | {v:.1f} |\n" for k, v in parts.items())
-    md = (f"CPU per sample, one process, demo pred_medium (105 samples) against its ground truth:\n\n"
+    warm = parts["SD hook, all three runs"] + job
+    md = ("CPU per sample, one process, warm, demo pred_medium (105 samples) against its ground truth:\n\n"
           "| part | CPU ms per sample |\n|---|---|\n" + rows
-          + f"| job without simulation (PD, SIV, contact, accuracy, reading, storing: the --no-sim run below less "
-          f"its report, / {args.n}) | {1000 * job_cpu / args.n:.1f} |\n\n"
-          f"The demo split tiled to {args.n} samples: `graspeval evaluate --no-sim`, 1 worker: "
-          f"{nosim_wall:.0f} s wall, {nosim_cpu:.0f} s CPU; everything (both engines, the report), {args.workers} "
-          f"workers: {all_wall:.0f} s wall, {all_cpu:.0f} s CPU; the report alone (rebuilt): {report_wall:.0f} s wall, "
-          f"{runs['graspeval report DIR (rebuild)'][1]:.0f} s CPU. Less the report, {per_sample:.3f} s wall per sample, "
-          f"so 5,000 samples would take about {(5000 * per_sample + report_wall) / 60:.1f} min; 8 minutes leave "
-          f"{1000 * (480 - report_wall) / 5000:.0f} ms wall per sample, {args.workers * (480 - report_wall) / 5:.0f} ms of CPU with "
-          f"{args.workers} workers, against {sum_cpu:.0f} ms now (SD hook + job).\n"
+          + f"| job without simulation (PD, SIV, contact, accuracy) | {job:.1f} |\n"
+          f"| everything: SD hook + job | {warm:.1f} |\n\n"
+          f"The demo split tiled to {args.n:,} samples, `graspeval evaluate PRED --gt GT --workers {args.workers}` "
+          "as a user runs it (reading, every metric, both engines unless said, metrics.json, the report):\n\n"
+          "| run | wall | CPU | wall per sample |\n|---|---|---|---|\n"
+          + "".join(f"| {k} | {w / 60:.1f} min ({w:.0f} s) | {c:.0f} s | {1000 * w / args.n:.0f} ms |\n"
+                    for k, (w, c) in runs.items() if not k.startswith("graspeval report"))
+          + f"\nThe report alone (`graspeval report DIR`, rebuilt on the first run): "
+          f"{runs['graspeval report DIR (rebuilt)'][0]:.0f} s wall.\n"
           f"Command: `.venv/bin/python scripts/evaluate_cost.py --out DIR --n {args.n} --workers {args.workers} --write`.\n")
     md += (f"Load average (1 min) {load_before:.1f} before and {os.getloadavg()[0]:.1f} after: wall times are only "
            "meaningful when both are below the number of cores.\n")

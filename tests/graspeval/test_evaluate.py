@@ -101,6 +101,21 @@ def test_gt_as_prediction_is_perfect(files, tmp_path):
     assert {r["status"] for r in rows} == {"ok"} and rows[0]["object_id"] == OBJECT
 
 
+def test_engines_pybullet_skips_the_cross_check_only(files, tmp_path):
+    both, alone = tmp_path / "both", tmp_path / "alone"
+    assert _run(files["shifted"], "--gt", files["gt"], "--out", both).exit_code == 0
+    r = _run(files["shifted"], "--gt", files["gt"], "--out", alone, "--engines", "pybullet")
+    assert r.exit_code == 0, r.output
+    a, b = (list(csv.DictReader((d / "per_sample.csv").open())) for d in (both, alone))
+    assert [x["sd_cm"] for x in a] == [x["sd_cm"] for x in b] and all(x["sd_cm"] for x in b)
+    assert all(x["sd_mujoco_cm"] for x in a) and not any(x["sd_mujoco_cm"] or x["sd_convex_hand_cm"] for x in b)
+    assert _load(alone)["protocol"]["simulation"]["engines"] == ["pybullet"] and _load(alone)["sd_mujoco_cm"] is None
+    assert "Not run: engines pybullet" in (alone / "report.md").read_text()
+    bad = _run(files["shifted"], "--out", tmp_path / "bad", "--engines", "bullet")
+    assert bad.exit_code == 2 and "--engines: expected a comma-separated subset" in bad.output
+    assert not (tmp_path / "bad" / "metrics.json").exists()
+
+
 def test_one_cm_translation(files, tmp_path):
     r = _run(files["shifted"], "--gt", files["gt"], "--out", tmp_path)
     assert r.exit_code == 0, r.output
