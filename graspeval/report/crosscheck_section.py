@@ -219,13 +219,11 @@ def _scatter(run: RunData, threshold: float, screening: bool) -> list[Block]:
     labels = _labels(screening)
     shown = ("sd_mujoco_cm",) if screening else ("sd_mujoco_cm", "sd_convex_hand_cm")
     ref = run.values("sd_cm")
-    ids = sorted(ref)
-    for col in shown:
-        other = run.values(col)
-        ids = [s for s in ids if s in other]
+    columns = {c: run.values(c) for c in shown}  # each column read once (not once per sample)
+    ids = [s for s in sorted(ref) if all(s in v for v in columns.values())]
     if not ids:
         return []
-    panels = [([run.values(c)[s] for s in ids], f"SD {labels[c]} (cm)") for c in shown]
+    panels = [([columns[c][s] for s in ids], f"SD {labels[c]} (cm)") for c in shown]
     png = sd_agreement_png([ref[s] for s in ids], panels, f"SD {labels['sd_cm']} (cm)", threshold)
     caption = (f"{len(ids)} samples with every SD. Dashed: the {threshold:g} cm stable/unstable threshold; "
                f"dotted: equal SD; red: the two disagree on stable vs unstable. Log axes, SDs below "

@@ -211,3 +211,23 @@ def test_uncalibrated_or_old_runs_say_no_measured_agreement_applies(runs, tmp_pa
     assert NUMBER.findall(calibration_sentence(other)) == []
     same = RunData(tmp_path, {"protocol": {"simulation": {"mujoco": MujocoConfig().to_dict()}}}, ())
     assert calibration_status(same)[0] is MUJOCO_CALIBRATION
+
+
+def test_the_scatter_reads_each_column_once_whatever_the_number_of_samples(tmp_path, monkeypatch):
+    # the report of a 5,000-sample run spent 80 s here when every sample re-read the whole table
+    from graspeval.report.crosscheck_section import _scatter
+
+    calls = []
+    real = RunData.values
+    monkeypatch.setattr(RunData, "values", lambda self, *a, **k: calls.append(a) or real(self, *a, **k))
+    counts = []
+    for n in (10, 200):
+        rng = np.random.default_rng(n)
+        rows = tuple({"sample_id": f"s{i}", "status": "ok", "sd_cm": f"{rng.uniform(0, 5):.4f}",
+                      "sd_mujoco_cm": f"{rng.uniform(0, 5):.4f}", "sd_convex_hand_cm": f"{rng.uniform(0, 5):.4f}"}
+                     for i in range(n))
+        calls.clear()
+        blocks = _scatter(RunData(tmp_path, {}, rows), 2.0, False)
+        assert len(blocks) == 1 and f"{n} samples with every SD" in blocks[0].caption
+        counts.append(len(calls))
+    assert counts[0] == counts[1] == 3
