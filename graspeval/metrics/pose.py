@@ -183,9 +183,11 @@ def fscores(
     if alignment == "procrustes":
         pred, gt = align(pred, gt, "procrustes")
     out = np.zeros((len(pred), len(thresholds_m)))
+    # nearest distances beyond the largest threshold are never counted: the search stops there (inf)
+    bound = float(max(thresholds_m, default=0.0))
     for i in range(len(pred)):
-        d_pred, _ = cKDTree(gt[i]).query(pred[i])
-        d_gt, _ = cKDTree(pred[i]).query(gt[i])
+        d_pred, _ = cKDTree(gt[i]).query(pred[i], distance_upper_bound=bound)
+        d_gt, _ = cKDTree(pred[i]).query(gt[i], distance_upper_bound=bound)
         for j, threshold in enumerate(thresholds_m):
             precision = float(np.mean(d_pred < threshold))
             recall = float(np.mean(d_gt < threshold))
