@@ -182,6 +182,11 @@ def test_contact_terms_on_a_region_match_the_whole_hand():
     part = contact_terms(points, obj, region)
     assert full.n_tested == 300 and part.n_tested == len(region) < 300
     assert part.penetration_m == pytest.approx(full.penetration_m, abs=1e-15) and full.penetration_m > 0
+    # L_pene is the mean depth of the inside vertices, exact however deep (many are deeper than the 4 mm threshold)
+    from graspeval.geometry.distance import surface_distance
+
+    depth = surface_distance(points[full.inside], obj.surface).distance
+    assert (depth > 0.004).mean() > 0.3 and full.penetration_m == pytest.approx(depth.mean(), abs=1e-15)
     np.testing.assert_array_equal(part.contact, full.contact)
     np.testing.assert_array_equal(part.inside, full.inside)
     faces = np.array([[0, 1, 2], [2, 3, 4], [4, 5, 6]])

@@ -44,8 +44,9 @@ def contact_terms(hand_verts: np.ndarray, obj, vertex_ids: np.ndarray | None = N
     ids = np.arange(len(hand_verts)) if vertex_ids is None else np.asarray(vertex_ids, dtype=np.int64)
     points = hand_verts[ids]
     inside = obj.inside(points)
-    dist = surface_distance(points, obj.surface, max_distance_m=threshold_m).distance
-    pene = float(dist[inside].mean()) if inside.any() else 0.0
+    dist = surface_distance(points, obj.surface, max_distance_m=threshold_m).distance  # exact within the threshold
+    # the depth of every inside vertex, however deep (the cutoff query is exact only within the threshold)
+    pene = float(surface_distance(points[inside], obj.surface).distance.mean()) if inside.any() else 0.0
     return ContactTerms(pene, ids[inside], ids[inside | (dist <= threshold_m)], len(ids))
 
 
