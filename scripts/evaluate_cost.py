@@ -73,7 +73,7 @@ def sd_parts() -> dict[str, float]:
             hand_labels=sim.hand_labels), n)
     out["MuJoCo (hulls, MJCF, compile, steps)"] = _cpu_ms(lambda i: simulate_mujoco(
         *scene(i), convex, object_com=com[models[i].object_id], hand_labels=sim.hand_labels), n)
-    out["  hand hulls (made again for MuJoCo)"] = _cpu_ms(
+    out["  hand hulls (in the SD hook made once for both convex-hand runs)"] = _cpu_ms(
         lambda i: hand_convex_parts(verts[i], faces, labels=sim.hand_labels), n)
     hulls = [hand_convex_parts(v, faces, labels=sim.hand_labels) for v in verts]
     xml = [build_mjcf(hulls[i], parts[models[i].object_id], object_com_model(
