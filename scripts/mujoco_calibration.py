@@ -430,6 +430,8 @@ def load_sets(args) -> tuple[dict[str, SampleSet], Path]:
 
 
 def _record(table: dict, best):
+    import mujoco
+
     from graspeval.physics.mujoco_config import MujocoCalibration
 
     held = table["held-out"]["calibrated"]
@@ -438,7 +440,7 @@ def _record(table: dict, best):
         engine_pearson_r=round(held["engine"]["pearson_r"], 4),
         protocol_agreement=round(held["protocol_vs_mujoco"]["agreement_rate"], 4),
         protocol_pearson_r=round(held["protocol_vs_mujoco"]["pearson_r"], 4),
-        geometry_agreement=round(held["geometry"]["agreement_rate"], 4), config=best)
+        geometry_agreement=round(held["geometry"]["agreement_rate"], 4), config=best, mujoco_version=mujoco.__version__)
 
 
 def main(argv=None) -> None:

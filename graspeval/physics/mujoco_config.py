@@ -79,6 +79,7 @@ class MujocoCalibration:
     protocol_pearson_r: float
     geometry_agreement: float
     config: MujocoConfig
+    mujoco_version: str = ""  # the MuJoCo the calibration ran on ("": not recorded)
     where: str = f"reports/benchmarks.md, section '{CALIBRATION_SECTION}' ({CALIBRATION_COMMAND})"
 
     def to_dict(self) -> dict:
@@ -95,4 +96,4 @@ class MujocoCalibration:
 # Written from the output of CALIBRATION_COMMAND; tests check it equals reports/mujoco_calibration.json.
 MUJOCO_CALIBRATION = MujocoCalibration(
     n_heldout=128, engine_agreement=0.9141, engine_pearson_r=0.8106, protocol_agreement=0.7656,
-    protocol_pearson_r=0.6579, geometry_agreement=0.8203, config=MujocoConfig())
+    protocol_pearson_r=0.6579, geometry_agreement=0.8203, config=MujocoConfig(), mujoco_version="4.1.0")

@@ -181,7 +181,16 @@ def calibration_sentence(run: RunData, calibration: MujocoCalibration = MUJOCO_C
             f"of the samples on the same convex hand (Pearson r {cal.engine_pearson_r:.3f}), and MuJoCo agrees "
             f"with the pybullet protocol for {cal.protocol_agreement:.3f} (r {cal.protocol_pearson_r:.3f}); "
             f"the convex hand itself agrees with the protocol's concave hand for {cal.geometry_agreement:.3f} in "
-            "pybullet, which bounds the latter.")
+            "pybullet, which bounds the latter." + _version_note(run, cal))
+
+
+def _version_note(run: RunData, cal: MujocoCalibration) -> str:
+    """A sentence when the run's MuJoCo is not the one the calibration measured (its numbers move with the version)."""
+    used = (run.metrics.get("versions") or {}).get("mujoco")
+    if not cal.mujoco_version or used is None or used == cal.mujoco_version:
+        return ""
+    return (f" That agreement was measured with MuJoCo {cal.mujoco_version}; this run used MuJoCo {used}, whose "
+            "per-sample numbers differ slightly (reports/benchmarks.md, section 'MuJoCo cross-check calibration').")
 
 
 def _stats_table(doc: Mapping[str, Any], screening: bool, run: RunData) -> Table:

@@ -167,13 +167,26 @@ def penetration_modes(ok: Sequence[Mapping[str, Any]], protocol: Mapping[str, An
     return out
 
 
+# packages whose numerics a run's numbers depend on (the engines above all: SD moves with their versions)
+NUMERIC_PACKAGES = ("scipy", "pybullet", "mujoco", "coacd", "manifold3d")
+
+
 def _versions() -> dict[str, str]:
+    from importlib.metadata import PackageNotFoundError, version
+
     import trimesh
 
     import graspeval
 
-    return {"graspeval": graspeval.__version__, "numpy": np.__version__, "trimesh": trimesh.__version__,
-            "python": platform.python_version()}
+    out = {"graspeval": graspeval.__version__, "numpy": np.__version__, "trimesh": trimesh.__version__,
+           "python": platform.python_version()}
+    for name in NUMERIC_PACKAGES:
+        try:
+            out[name] = version(name)
+        except PackageNotFoundError:
+            out[name] = "not installed"
+    out["machine"] = platform.machine()
+    return out
 
 
 def _atomic_write(path: Path, text: str) -> None:

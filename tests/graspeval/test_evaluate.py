@@ -95,6 +95,12 @@ def test_gt_as_prediction_is_perfect(files, tmp_path):
     assert doc["protocol"]["simulation"]["name"] == "obman" and doc["protocol"]["simulation_status"] == "on"
     assert doc["sd_crosscheck"]["pairs"]["protocol_vs_mujoco"]["n"] == 5
     assert doc["protocol"]["closed_hand"]["method"] == "topology faces_closed"
+    # the engines' versions are part of what an SD number means
+    import mujoco
+    import pybullet  # noqa: F401
+
+    assert doc["versions"]["mujoco"] == mujoco.__version__ and doc["versions"]["pybullet"] not in ("", "not installed")
+    assert {"scipy", "coacd", "manifold3d", "machine"} <= set(doc["versions"])
     rows = list(csv.DictReader((tmp_path / "per_sample.csv").open()))
     assert [r["sample_id"] for r in rows] == ["s0", "s1", "s2", "s3", "s4"]
     assert [float(r["pd_mm"]) for r in rows] == pytest.approx(np.maximum(-GAPS, 0) * 1000, abs=1e-3)

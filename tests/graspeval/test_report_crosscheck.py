@@ -213,6 +213,18 @@ def test_uncalibrated_or_old_runs_say_no_measured_agreement_applies(runs, tmp_pa
     assert calibration_status(same)[0] is MUJOCO_CALIBRATION
 
 
+def test_a_run_on_another_mujoco_says_the_agreement_was_measured_on_the_calibrations(tmp_path):
+    sim = {"protocol": {"simulation": {"mujoco": MujocoConfig().to_dict()}}}
+    assert MUJOCO_CALIBRATION.mujoco_version  # recorded with the calibration
+    same = RunData(tmp_path, {**sim, "versions": {"mujoco": MUJOCO_CALIBRATION.mujoco_version}}, ())
+    other = RunData(tmp_path, {**sim, "versions": {"mujoco": "9.9.9"}}, ())
+    unknown = RunData(tmp_path, sim, ())  # a run written before metrics.json recorded MuJoCo's version
+    assert "measured with MuJoCo" not in calibration_sentence(same)
+    assert "measured with MuJoCo" not in calibration_sentence(unknown)
+    note = f"measured with MuJoCo {MUJOCO_CALIBRATION.mujoco_version}; this run used MuJoCo 9.9.9"
+    assert note in calibration_sentence(other)
+
+
 def test_the_scatter_reads_each_column_once_whatever_the_number_of_samples(tmp_path, monkeypatch):
     # the report of a 5,000-sample run spent 80 s here when every sample re-read the whole table
     from graspeval.report.crosscheck_section import _scatter
