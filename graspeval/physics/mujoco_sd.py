@@ -65,6 +65,8 @@ def build_mjcf(hand_parts: list[ConvexPart], object_parts: list[ConvexPart], obj
     inertia = compound_inertia_diag(np.concatenate([v for v, _ in body_parts]), config.object_mass)
     return "\n".join([
         '<mujoco model="sd">',
+        # one compile per sample in a worker process: MuJoCo's compiler threads cost CPU and give the same model
+        '<compiler usethread="false"/>',
         f'<option timestep="{config.time_step / mj.substeps!r}" gravity="{_floats(config.gravity_vector)}" '
         f'integrator="Euler" cone="{mj.cone}" impratio="{mj.impratio!r}"/>',
         "<asset>", *assets, "</asset>",
