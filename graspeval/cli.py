@@ -108,7 +108,7 @@ def evaluate_cmd(pred: Path = typer.Argument(..., help="Prediction file (schema 
                  sd_jitter: int = typer.Option(0, "--sd-jitter", min=0, help="K extra SD simulations per sample with the scene translated by sub-millimetre offsets: SD's own noise."),
                  seed: int = typer.Option(0, "--seed", help="Seed of the --sd-jitter offsets."),
                  sd_protocol: str = typer.Option("obman", "--protocol", help="SD protocol: obman | obman-vhacd | obman-exact (see graspeval sd --help)."),
-                 engines: str = typer.Option("pybullet,mujoco", "--engines", help="pybullet (SD) and/or mujoco (the convex-hand cross-check, about a fifth of the time); pybullet alone skips the cross-check."),
+                 engines: str = typer.Option("pybullet,mujoco", "--engines", help="pybullet (SD) and/or mujoco (the convex-hand cross-check, about a quarter of the time); pybullet alone skips the cross-check."),
                  no_progress: bool = typer.Option(False, "--no-progress", help="No progress bar."),
                  preset: str = typer.Option("default", "--preset", help="Metrics the report leads with: default | freihand | ho3d | dexycb.")) -> None:
     """Score predictions: PD, SIV, contact (and SD); with --gt also MPJPE, MPVPE, F-scores, AUC."""

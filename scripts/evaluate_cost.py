@@ -76,10 +76,13 @@ def sd_parts() -> dict[str, float]:
     out["  hand hulls (in the SD hook made once for both convex-hand runs)"] = _cpu_ms(
         lambda i: hand_convex_parts(verts[i], faces, labels=sim.hand_labels), n)
     hulls = [hand_convex_parts(v, faces, labels=sim.hand_labels) for v in verts]
-    xml = [build_mjcf(hulls[i], parts[models[i].object_id], object_com_model(
-        parts[models[i].object_id], com[models[i].object_id]), poses[i], convex) for i in range(n)]
-    out["  MJCF text"] = _cpu_ms(lambda i: build_mjcf(hulls[i], parts[models[i].object_id], object_com_model(
-        parts[models[i].object_id], com[models[i].object_id]), poses[i], convex), n)
+
+    def mjcf(i):
+        oid = models[i].object_id
+        return build_mjcf(hulls[i], parts[oid], object_com_model(parts[oid], com[oid]), poses[i], convex)
+
+    xml = [mjcf(i) for i in range(n)]
+    out["  MJCF text"] = _cpu_ms(mjcf, n)
     import mujoco
 
     out["  MuJoCo compile"] = _cpu_ms(lambda i: mujoco.MjModel.from_xml_string(xml[i]), n)

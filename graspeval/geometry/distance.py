@@ -194,12 +194,11 @@ def surface_distance(
         if not len(seeded):
             seeded = np.array([int(np.argmin(lower))])
     else:
+        lower = np.full(m, -np.inf)  # every point is searched
         seeded = np.arange(m)
     _, seed = index.centroid_tree.query(points[seeded], k=k)
     upper_seeded, _, _ = _pair_min(points[seeded], index.tris, np.repeat(np.arange(len(seeded)), k),
                                    seed.reshape(len(seeded), k).ravel(), len(seeded))
-    if not np.isfinite(max_distance_m):
-        lower = np.full(m, -np.inf)  # every point is searched
     # A point whose distance exceeds the cap is skipped, so no search needs to reach beyond it.
     cap = max(max_distance_m, float(upper_seeded.min()))
     keep = np.flatnonzero(lower <= cap)

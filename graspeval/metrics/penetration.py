@@ -128,7 +128,7 @@ class ObjectGeometry:
 
     def inside(self, points: np.ndarray, method: str = "winding") -> np.ndarray:
         """(M,) bool, ``contains`` of (M, 3) points (metres) with the cached clusters."""
-        if self._z_grid is None:
+        if method == "winding" and self._z_grid is None:  # the only method that crosses z lines
             self._z_grid = line_grid(self.vertices, self.faces, 2)
         return contains(points, self.vertices, self.faces, method, self.clusters, self._z_grid)
 
