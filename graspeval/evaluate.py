@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from graspeval.io.hashing import sha256_file
+from graspeval.files import sha256_file
 from graspeval.io.schema import HandSet, Problem, SchemaError
 from graspeval.metrics.penetration import PenetrationConfig
 from graspeval.report.metrics_json import AUC_ZERO_M

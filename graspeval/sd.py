@@ -56,7 +56,7 @@ def run_sd(pred_path: str | Path, out_dir: str | Path, config: SDRunConfig = SDR
     """
     from graspeval.assets.hands import load_topology
     from graspeval.evaluate import EvaluateConfig, _jobs, _load_inputs
-    from graspeval.io.hashing import sha256_file
+    from graspeval.files import sha256_file
     from graspeval.report.metrics_json import write_metrics
     from graspeval.runner.jobs import WorkerSpec
     from graspeval.runner.pool import run_jobs

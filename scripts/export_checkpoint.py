@@ -11,7 +11,7 @@ from pathlib import Path
 
 import torch
 
-from graspeval.io.hashing import sha256_file
+from graspeval.files import sha256_file
 from uvmodel.train.checkpoint import load_checkpoint, save_checkpoint
 
 

@@ -54,7 +54,7 @@ def main() -> None:
                str(ev), "--workers", args.workers, "--no-progress"] + ([] if root == "object" else ["--no-sim"])
         seconds[f"evaluate_{root}"] = _run(cmd)
         metrics[root] = json.loads((ev / "metrics.json").read_text())
-    from graspeval.io.hashing import sha256_file
+    from graspeval.files import sha256_file
     from uvmodel.infer.pictures import write_prediction_sheet
 
     ids = json.loads((args.data / "index.json").read_text())["samples"]

@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from graspeval.io.safe_pickle import RestrictedUnpickler, read_pickle_dict
+from graspeval.safe_pickle import RestrictedUnpickler, read_pickle_dict
 
 __all__ = [
     "MANO_TIP_VERTEX_IDS",
@@ -40,7 +40,7 @@ _NOT_SHIPPED = (
 )
 
 
-# The restricted unpickler lives in graspeval.io.safe_pickle (HO3D's annotation pickles use it too).
+# The restricted unpickler lives in graspeval.safe_pickle (HO3D's annotation pickles use it too).
 ManoUnpickler = RestrictedUnpickler
 
 

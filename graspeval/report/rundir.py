@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
 
-from graspeval.io.hashing import sha256_file
+from graspeval.files import sha256_file
 
 __all__ = [
     "METRICS",

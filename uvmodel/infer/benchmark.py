@@ -399,7 +399,7 @@ def _subset_file(src: Path, ids: Sequence[str], dst: Path, where: str) -> Path:
 
 def _record(data: Path, gt: Path, models: dict[str, Path] | None, extra: Mapping[str, Path],
             config: BenchmarkConfig) -> dict[str, Any]:
-    from graspeval.io.hashing import sha256_file
+    from graspeval.files import sha256_file
 
     doc = {"format": BENCHMARK_FORMAT, "data": str(data.resolve()), "gt_sha256": sha256_file(gt),
            "extra": {k: sha256_file(v) for k, v in extra.items()},

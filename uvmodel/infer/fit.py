@@ -266,7 +266,7 @@ def run_fit(pred: Path, out: Path, config: FitConfig = FitConfig(), data: Path |
     """
     from rich.progress import Progress
 
-    from graspeval.io.hashing import sha256_file
+    from graspeval.files import sha256_file
     from graspeval.io.schema import read_hand_set, write_hand_set
     from uvmodel.hand.layer import hand_layer_for
 

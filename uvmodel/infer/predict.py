@@ -189,7 +189,7 @@ def run_predict(checkpoint: Path, data: Path, out: Path, maps: Path | None, root
             raise ValueError("--save-maps: a MANO CNN checkpoint predicts hand parameters, not UV maps")
         return run_predict_manocnn(checkpoint, data, out, root, device, batch_size, console, mano_dir)
 
-    from graspeval.io.hashing import sha256_file
+    from graspeval.files import sha256_file
     from uvmodel.uv import DataConfig, HandObjectDataset, SynthReader
     from uvmodel.uv.mapper import UVMapper
 

@@ -71,7 +71,7 @@ def run_predict_manocnn(checkpoint: Path, data: Path, out: Path, root: str | Non
     """Body of `uvmodel predict` for a MANO CNN checkpoint: schema v1 file (validated by graspeval) + pred.json."""
     from rich.progress import Progress
 
-    from graspeval.io.hashing import sha256_file
+    from graspeval.files import sha256_file
     from graspeval.io.schema import write_hand_set
     from uvmodel.uv import DataConfig, HandObjectDataset, SynthReader
     from uvmodel.uv.mapper import UVMapper

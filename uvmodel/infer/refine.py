@@ -162,7 +162,7 @@ def run_refine(vae: Path, maps: Path, data: Path, out: Path, config: RefineConfi
     """Body of `uvmodel refine`: schema v1 file + refine.json + trajectories.csv beside it."""
     from rich.progress import Progress
 
-    from graspeval.io.hashing import sha256_file
+    from graspeval.files import sha256_file
     from graspeval.io.schema import write_hand_set
     from uvmodel.train.commands import load_maps
     from uvmodel.train.graspvae_task import VAEDataset

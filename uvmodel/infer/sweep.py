@@ -120,7 +120,7 @@ def default_baseline(grid: list[tuple[str, list[Any]]], base: RefineConfig) -> S
 
 
 def _inputs_record(vae: Path, maps: Path, data: Path, gt: Path, base: RefineConfig, simulate: bool) -> dict:
-    from graspeval.io.hashing import sha256_file
+    from graspeval.files import sha256_file
 
     return {"format": SWEEP_FORMAT, "vae_sha256": sha256_file(vae), "maps_sha256": sha256_file(maps),
             "gt_sha256": sha256_file(gt), "data": str(Path(data).resolve()), "base_settings": asdict(base),

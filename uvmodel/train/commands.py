@@ -173,7 +173,7 @@ def run_train_manocnn(data: Path, val: Path | None, out: Path, preset: str, *, h
 
     import torch
 
-    from graspeval.io.hashing import sha256_file
+    from graspeval.files import sha256_file
     from uvmodel.hand.layer import hand_layer_for
     from uvmodel.train.loop import train
     from uvmodel.train.manocnn_task import MANOCNNTask

@@ -90,7 +90,7 @@ def import_dataset(name: str, root: str | Path, split: str, out: str | Path, *, 
     Returns:
         the provenance document: dataset, split, counts, kind, skipped frames, the evaluate command.
     """
-    from graspeval.io.hashing import sha256_file
+    from graspeval.files import sha256_file
     from graspeval.io.schema import file_kind, write_hand_set
 
     root, out = Path(root), Path(out)

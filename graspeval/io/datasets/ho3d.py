@@ -42,7 +42,7 @@ _TRAIN_KEYS = ("handPose", "handBeta", "handTrans", "handJoints3D")
 
 def read_ho3d_meta(path: str | Path) -> dict[str, Any]:
     """One ``meta/<frame>.pkl`` through the restricted unpickler; DatasetError when it is refused."""
-    from graspeval.io.safe_pickle import read_pickle_dict
+    from graspeval.safe_pickle import read_pickle_dict
 
     try:
         return read_pickle_dict(path)
