@@ -221,7 +221,7 @@ def evaluate(pred_path: str | Path, out_dir: str | Path, gt_path: str | Path | N
         the metrics.json document.
     """
     from graspeval.report.metrics_json import write_metrics
-    from graspeval.runner.pool import run_jobs
+    from graspeval.runner.execute import run_jobs
     from graspeval.runner.store import ResultStore
 
     pred_path, gt_path = Path(pred_path), None if gt_path is None else Path(gt_path)

@@ -59,7 +59,7 @@ def run_sd(pred_path: str | Path, out_dir: str | Path, config: SDRunConfig = SDR
     from graspeval.files import sha256_file
     from graspeval.report.metrics_json import write_metrics
     from graspeval.runner.jobs import WorkerSpec
-    from graspeval.runner.pool import run_jobs
+    from graspeval.runner.execute import run_jobs
     from graspeval.runner.store import ResultStore
 
     pred_path = Path(pred_path)

@@ -1,78 +1,56 @@
-"""Run sample jobs in this process, in crash-isolated worker processes, or on Dask; stream results to the store."""
+"""The one worker pool: crash-isolated spawned processes, one task each at a time, dependencies, retry on death.
+
+graspeval's evaluation (one sample per task), uvmodel's dataset synthesis (grasp banks, then the
+samples that need them) and ``uvmodel benchmark``'s steps all run on it.
+"""
 
 from __future__ import annotations
 
 import collections
 import multiprocessing
-import os
+import pickle
 import signal
-from typing import Iterable, Iterator, Sequence
+import sys
+import traceback
+from dataclasses import dataclass
+from multiprocessing.connection import wait
+from typing import Any, Callable, Iterable, Iterator
 
-from graspeval.runner.jobs import JobResult, SampleJob, WorkerSpec, run_job
-from graspeval.runner.store import ResultStore
+__all__ = ["DependencyError", "Task", "TaskOutcome", "how_it_died", "run_tasks"]
 
-__all__ = ["CRASH_ENV", "CRASH_ONCE_ENV", "ERR_CRASHED", "MAX_ATTEMPTS", "isolated_results", "run_jobs"]
-
-# Test-only hooks: a worker process given the sample with this id kills itself with SIGSEGV; with
-# CRASH_ONCE_ENV naming a folder, only the first time (it leaves a marker file there).
-CRASH_ENV = "GRASPEVAL_TEST_CRASH_SAMPLE"
-CRASH_ONCE_ENV = "GRASPEVAL_TEST_CRASH_ONCE_DIR"
-MAX_ATTEMPTS = 2  # a sample whose worker dies is retried once, then recorded as failed
-ERR_CRASHED = "worker process died ({how}) on this sample {n} times; recorded as failed"
+ERR_DEPENDENCY = "not run: it needs {dep}, which {what}"
 
 
-def _maybe_crash(sample_id: str) -> None:
-    if os.environ.get(CRASH_ENV) != sample_id:
-        return
-    once = os.environ.get(CRASH_ONCE_ENV)
-    if once is not None:
-        marker = os.path.join(once, f"crashed-{sample_id}")
-        if os.path.exists(marker):
-            return
-        open(marker, "w").close()
-    os.kill(os.getpid(), signal.SIGSEGV)
+class DependencyError(RuntimeError):
+    """A task was not run because a task it depends on failed or its worker died."""
 
 
-def _worker_main(conn, spec: WorkerSpec) -> None:
-    """A worker process: run the jobs it receives until told to stop (None) or the parent goes away."""
-    while True:
-        try:
-            job = conn.recv()
-        except (EOFError, OSError):  # the parent died: nothing left to report to
-            return
-        if job is None:
-            return
-        _maybe_crash(job.sample_id)
-        conn.send(run_job(spec, job))
+@dataclass(frozen=True, eq=False)
+class Task:
+    """One unit of work: ``payload`` (picklable) goes to the worker function once every ``deps`` key is done."""
+
+    key: str  # unique within one run_tasks call
+    payload: Any = None
+    deps: tuple[str, ...] = ()
 
 
-class _Worker:
-    """One spawned worker process and its pipe; ``job`` is the sample it holds, if any."""
+@dataclass(frozen=True)
+class TaskOutcome:
+    """What became of a task: its value, the exception it raised in the worker, or how its worker died."""
 
-    def __init__(self, ctx, spec: WorkerSpec) -> None:
-        self.conn, child = ctx.Pipe(duplex=True)
-        self.proc = ctx.Process(target=_worker_main, args=(child, spec), daemon=True)
-        self.proc.start()
-        child.close()
-        self.job: SampleJob | None = None
+    task: Task
+    value: Any = None
+    error: BaseException | None = None  # raised by the function (the worker's traceback is in a note)
+    died: str | None = None  # "signal SIGSEGV", "exit code 1": the worker died on it in every attempt
+    attempts: int = 1
 
-    def send(self, job: SampleJob) -> None:
-        self.job = job
-        self.conn.send(job)
-
-    def stop(self) -> None:
-        try:
-            self.conn.send(None)
-        except (BrokenPipeError, OSError):
-            pass
-        self.proc.join(timeout=5)
-        if self.proc.is_alive():
-            self.proc.terminate()
-            self.proc.join()
-        self.conn.close()
+    @property
+    def ok(self) -> bool:
+        return self.error is None and self.died is None
 
 
-def _how(exitcode: int | None) -> str:
+def how_it_died(exitcode: int | None) -> str:
+    """A process exit code in words: 'signal SIGSEGV' or 'exit code 3'."""
     if exitcode is not None and exitcode < 0:
         try:
             return f"signal {signal.Signals(-exitcode).name}"
@@ -81,100 +59,170 @@ def _how(exitcode: int | None) -> str:
     return f"exit code {exitcode}"
 
 
-def isolated_results(jobs: Sequence[SampleJob], spec: WorkerSpec, workers: int) -> Iterator[JobResult]:
-    """Results of ``jobs`` (in completion order) from ``workers`` spawned processes.
-
-    Each worker holds one sample at a time, so a worker that dies (a segfault in a native library)
-    loses only its own sample: the worker is replaced and the sample retried once, then recorded
-    ``failed`` with the reason (``ERR_CRASHED``). Workers keep their caches (objects, simulator
-    sessions) across samples.
-    """
-    from multiprocessing.connection import wait
-
-    ctx = multiprocessing.get_context("spawn")  # no fork of a parent holding threads or SQLite handles
-    queue = collections.deque(jobs)
-    deaths: collections.Counter[str] = collections.Counter()
-    pool = [_Worker(ctx, spec) for _ in range(min(workers, len(queue)))]
+def _portable(exc: BaseException, key: str) -> BaseException:
+    """The exception with the worker's traceback as a note, or a RuntimeError carrying its text if it won't pickle."""
+    text = f"in a worker process on task {key!r}:\n{traceback.format_exc()}"
     try:
-        while True:
-            for w in pool:
-                if w.job is None and queue:
-                    w.send(queue.popleft())
-            busy = [w for w in pool if w.job is not None]
-            if not busy:
-                return
-            ready = set(wait([w.conn for w in busy] + [w.proc.sentinel for w in busy]))
-            for i, w in enumerate(pool):
-                if w.job is None or (w.conn not in ready and w.proc.sentinel not in ready):
-                    continue
-                try:
-                    result = w.conn.recv()
-                except (EOFError, OSError):  # the worker died holding w.job
-                    w.proc.join()
-                    job, how = w.job, _how(w.proc.exitcode)
-                    w.job = None
-                    w.stop()
-                    pool[i] = _Worker(ctx, spec)
-                    deaths[job.sample_id] += 1
-                    if deaths[job.sample_id] < MAX_ATTEMPTS:
-                        queue.appendleft(job)
-                    else:
-                        yield JobResult(job.position, job.sample_id, "failed", {},
-                                        ERR_CRASHED.format(how=how, n=deaths[job.sample_id]))
-                    continue
-                w.job = None
-                yield result
-    finally:
-        for w in pool:
-            w.stop()
+        pickle.loads(pickle.dumps(exc))
+    except Exception:  # noqa: BLE001 - any exception that does not round-trip travels as its text
+        return RuntimeError(text)
+    exc.add_note(text)
+    return exc
 
 
-def _results(jobs: Sequence[SampleJob], spec: WorkerSpec, workers: int, isolated: bool,
-             scheduler: str | None) -> Iterator[JobResult]:
-    if scheduler is not None:
-        from graspeval.runner.dask_runner import dask_results
+def _worker_main(conn, fn: Callable[[Any, Any], Any], init: Callable[..., Any] | None, init_args: tuple) -> None:
+    """A worker: initialise once, then run the tasks it receives until told to stop (None) or the parent goes."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle: it stops the workers
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(1))  # unwinds, so an atomic writer removes its temporary
+    state = None if init is None else init(*init_args)
+    while True:
+        try:
+            message = conn.recv()
+        except (EOFError, OSError):  # the parent died: nothing left to report to
+            return
+        if message is None:
+            return
+        key, payload = message
+        try:
+            reply = ("ok", fn(state, payload))
+        except Exception as exc:  # noqa: BLE001 - handed to the parent, which decides
+            reply = ("error", _portable(exc, key))
+        try:
+            conn.send(reply)
+        except (BrokenPipeError, OSError):  # the parent died while this task ran
+            return
 
-        yield from dask_results(jobs, spec, scheduler)
-    elif workers == 1 and not isolated:
-        for job in jobs:
-            yield run_job(spec, job)
-    else:
-        yield from isolated_results(jobs, spec, workers)
+
+class _Worker:
+    """One spawned worker process, its pipe and the task it holds (None when idle)."""
+
+    def __init__(self, ctx, fn, init, init_args) -> None:
+        self.conn, child = ctx.Pipe(duplex=True)
+        self.proc = ctx.Process(target=_worker_main, args=(child, fn, init, init_args), daemon=True)
+        self.proc.start()
+        child.close()
+        self.task: Task | None = None
+
+    def send(self, task: Task) -> None:
+        self.task = task
+        self.conn.send((task.key, task.payload))
+
+    def stop(self, now: bool) -> None:
+        """Let the worker finish (``now`` False: it is idle) or terminate it mid-task (an abandoned run)."""
+        try:
+            if now:
+                self.proc.terminate()
+            else:
+                self.conn.send(None)
+        except (BrokenPipeError, OSError):
+            pass
+        self.proc.join(timeout=10)
+        if self.proc.is_alive():
+            self.proc.kill()
+            self.proc.join()
+        self.conn.close()
 
 
-def run_jobs(jobs: Iterable[SampleJob], spec: WorkerSpec, store: ResultStore, workers: int = 1,
-             progress: bool = True, *, isolated: bool = False, scheduler: str | None = None) -> int:
-    """Run the jobs whose sample is not in ``store`` yet; store each result as it finishes.
+def _check_tasks(tasks: list[Task]) -> None:
+    keys = [t.key for t in tasks]
+    repeated = sorted({k for k in keys if keys.count(k) > 1})
+    if repeated:
+        raise ValueError(f"tasks: expected unique keys, got {repeated[:5]} more than once")
+    known = set(keys)
+    unknown = sorted({d for t in tasks for d in t.deps if d not in known})
+    if unknown:
+        raise ValueError(f"tasks: dependencies name no task of this run: {unknown[:5]}")
 
-    Numbers do not depend on ``workers`` or ``scheduler``: each job is a pure function of its inputs.
+
+def run_tasks(tasks: Iterable[Task], fn: Callable[[Any, Any], Any], *, workers: int,
+              init: Callable[..., Any] | None = None, init_args: tuple = (),
+              max_attempts: int = 2) -> Iterator[TaskOutcome]:
+    """Outcomes of ``tasks`` (in completion order), each run as ``fn(state, task.payload)`` in a spawned worker.
+
+    Each worker calls ``state = init(*init_args)`` once (None without ``init``) and keeps it, with any
+    cache it fills, across its tasks. A worker holds one task at a time, so a worker that dies (a
+    segfault in a native library) loses only that task: it is replaced and the task retried until
+    ``max_attempts``, then yielded with ``died``. A task is sent once every task it depends on has
+    finished ok, ready tasks in the given order; the dependants of a task that did not finish ok are
+    yielded with a ``DependencyError`` and never run. An exception inside ``fn`` is yielded as
+    ``error``, never raised here. Exhausting the iterator stops the workers; closing it early (the
+    caller raised, or Ctrl-C) terminates them at once.
 
     Args:
-        jobs: the samples (their ``position`` orders the stored results).
-        spec: the worker initialisation (faces, protocol, object folder, simulator hook).
-        store: the run's results store; ids already there are skipped (resume).
-        workers: processes; 1 runs in this process unless ``isolated``.
-        progress: show a progress bar (on stderr).
-        isolated: run even a single worker in a child process, so a crash loses only its sample.
-        scheduler: a Dask scheduler address (``tcp://host:8786``): run the jobs on that cluster.
-
-    Returns:
-        the number of samples evaluated now.
+        tasks: the work; keys unique, every dependency a key of this call.
+        fn, init: module-level callables (they are pickled into spawned processes).
+        workers: processes (at most one per task).
+        max_attempts: tries per task when its worker dies (1: no retry).
     """
+    tasks = list(tasks)
+    _check_tasks(tasks)
     if int(workers) < 1:
         raise ValueError(f"workers: expected >= 1, got {workers}")
-    done = store.done_ids()
-    todo = [j for j in jobs if j.sample_id not in done]
-    if not todo:
-        return 0
-    workers = min(int(workers), len(todo))
-    from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
-
-    columns = (TextColumn("evaluating"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn())
-    with Progress(*columns, console=Console(stderr=True), disable=not progress,
-                  transient=True) as bar:
-        task = bar.add_task("evaluate", total=len(todo))
-        for result in _results(todo, spec, workers, isolated, scheduler):
-            store.put(result.sample_id, result.position, result.status, result.metrics, result.error)
-            bar.advance(task)
-    return len(todo)
+    if int(max_attempts) < 1:
+        raise ValueError(f"max_attempts: expected >= 1, got {max_attempts}")
+    waiting = collections.deque(tasks)
+    finished_ok: set[str] = set()
+    finished_bad: dict[str, str] = {}
+    deaths: collections.Counter[str] = collections.Counter()
+    ctx = multiprocessing.get_context("spawn")  # no fork of a parent holding threads or SQLite handles
+    pool = [_Worker(ctx, fn, init, init_args) for _ in range(min(int(workers), len(tasks)))]
+    retry: collections.deque[Task] = collections.deque()
+    completed = False
+    n_bad = 0
+    try:
+        while True:
+            while len(finished_bad) != n_bad:  # until no dependant of a failed task is left waiting
+                n_bad = len(finished_bad)
+                for t in [t for t in waiting if any(d in finished_bad for d in t.deps)]:
+                    waiting.remove(t)
+                    dep = next(d for d in t.deps if d in finished_bad)
+                    finished_bad[t.key] = "was not run"
+                    yield TaskOutcome(t, error=DependencyError(ERR_DEPENDENCY.format(dep=repr(dep),
+                                                                                     what=finished_bad[dep])))
+            for w in pool:
+                if w.task is not None:
+                    continue
+                if retry:
+                    w.send(retry.popleft())
+                    continue
+                ready = next((t for t in waiting if all(d in finished_ok for d in t.deps)), None)
+                if ready is not None:
+                    waiting.remove(ready)
+                    w.send(ready)
+            busy = [w for w in pool if w.task is not None]
+            if not busy:
+                if waiting:  # only possible with a dependency cycle
+                    raise ValueError(f"tasks: dependency cycle among {[t.key for t in waiting][:5]}")
+                completed = True
+                return
+            ready_handles = set(wait([w.conn for w in busy] + [w.proc.sentinel for w in busy]))
+            for i, w in enumerate(pool):
+                if w.task is None or (w.conn not in ready_handles and w.proc.sentinel not in ready_handles):
+                    continue
+                task = w.task
+                try:
+                    kind, value = w.conn.recv()
+                except (EOFError, OSError):  # the worker died holding the task
+                    w.proc.join()
+                    how = how_it_died(w.proc.exitcode)
+                    w.task = None
+                    w.stop(now=True)
+                    pool[i] = _Worker(ctx, fn, init, init_args)
+                    deaths[task.key] += 1
+                    if deaths[task.key] < max_attempts:
+                        retry.append(task)
+                    else:
+                        finished_bad[task.key] = f"died ({how})"
+                        yield TaskOutcome(task, died=how, attempts=deaths[task.key])
+                    continue
+                w.task = None
+                attempts = deaths[task.key] + 1
+                if kind == "ok":
+                    finished_ok.add(task.key)
+                    yield TaskOutcome(task, value=value, attempts=attempts)
+                else:
+                    finished_bad[task.key] = f"failed ({type(value).__name__})"
+                    yield TaskOutcome(task, error=value, attempts=attempts)
+    finally:
+        for w in pool:
+            w.stop(now=not completed)

@@ -7,7 +7,7 @@ import csv
 import pytest
 from sd_samples import write_placements
 
-from graspeval.runner.pool import CRASH_ENV, CRASH_ONCE_ENV
+from graspeval.runner.execute import CRASH_ENV, CRASH_ONCE_ENV
 from graspeval.sd import SDRunConfig, run_sd
 
 N = 6
