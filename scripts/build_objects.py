@@ -29,7 +29,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from graspeval.assets.objects import DEXYCB_OBJECT_IDS  # noqa: E402
 from graspeval.paths import OBJECTS_DIR  # noqa: E402
-from graspeval.physics.decompose import (  # noqa: E402
+from graspeval.geometry.decompose import (  # noqa: E402
     DecomposeConfig, decompose, decomposition_record, mesh_hash, pack_parts,
 )
 

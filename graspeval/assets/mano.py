@@ -7,6 +7,8 @@ from typing import Any
 
 import numpy as np
 
+from graspeval.assets.hand_model import HandModelData
+from graspeval.geometry.capping import cap_holes
 from graspeval.safe_pickle import RestrictedUnpickler, read_pickle_dict
 
 __all__ = [
@@ -93,15 +95,12 @@ def _parents_from_kintree(kintree: np.ndarray, path: Path) -> np.ndarray:
     return parents
 
 
-def load_mano(mano_dir: str | Path | None, side: str):
+def load_mano(mano_dir: str | Path | None, side: str) -> HandModelData:
     """Load a user's MANO model of one side as ``HandModelData`` (arrays in metres, float64).
 
     Fingertips are the manopth ids ``MANO_TIP_VERTEX_IDS``; ``faces_closed`` caps the wrist hole
     with ``cap_holes`` (no new vertex); ``posedirs`` is reshaped to (V*3, 135).
     """
-    from graspeval.assets.hands import HandModelData  # hands imports this module lazily
-    from graspeval.geometry.capping import cap_holes
-
     path = find_mano_file(mano_dir, side)
     raw = read_mano_pickle(path)
     required = ("v_template", "f", "weights", "posedirs", "J_regressor", "kintree_table", "shapedirs")

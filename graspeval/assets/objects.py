@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from graspeval.paths import OBJECTS_DIR
-from graspeval.physics.decompose import (
+from graspeval.geometry.decompose import (
     ConvexPart,
     DecomposeConfig,
     DecompositionError,
@@ -105,7 +105,7 @@ class ObjectModel:
 
     @property
     def mesh_hash(self) -> str:
-        """SHA-256 of the mesh (see graspeval.physics.decompose.mesh_hash)."""
+        """SHA-256 of the mesh (see graspeval.geometry.decompose.mesh_hash)."""
         return mesh_hash(self.vertices, self.faces)
 
     def committed_convex_parts(self) -> list[ConvexPart] | None:

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from graspeval.assets.hands import MANO_TO_FREIHAND, HandModelData
+from graspeval.assets.hand_model import MANO_TO_FREIHAND, HandModelData
 
 __all__ = ["SkinnedHand", "axis_angle_to_rotmat", "pca_to_axis_angle", "skin_hand"]
 

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from graspeval.assets.hands import HandModelData
+from graspeval.assets.hand_model import HandModelData
 from graspeval.assets.mano import MANO_JOINT_NAMES
 from graspeval.geometry.capping import cap_holes
 

@@ -1,16 +1,5 @@
-"""Physics: convex decomposition of objects, the pybullet / MuJoCo SD simulations and their cross-check.
+"""Physics: the pybullet / MuJoCo SD simulations and their cross-check (objects' convex parts: geometry.decompose)."""
 
-The function ``decompose`` is not re-exported here: it would shadow the submodule
-``graspeval.physics.decompose``; import it from there.
-"""
-
-from graspeval.physics.decompose import (
-    ConvexPart,
-    DecomposeConfig,
-    DecompositionError,
-    load_or_decompose,
-    mesh_hash,
-)
 from graspeval.physics.config import (
     LaunchedAwayError,
     MeshRejectedError,
@@ -26,11 +15,6 @@ from graspeval.physics.simulator import SDSimulator, make_simulator
 from graspeval.physics.vhacd import VhacdConfig, vhacd_parts
 
 __all__ = [
-    "ConvexPart",
-    "DecomposeConfig",
-    "DecompositionError",
-    "load_or_decompose",
-    "mesh_hash",
     "SimConfig",
     "SimResult",
     "SimulationError",

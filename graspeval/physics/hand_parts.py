@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from graspeval.physics.decompose import ConvexPart
+from graspeval.geometry.decompose import ConvexPart
 
 __all__ = [
     "N_HAND_PARTS",

@@ -20,7 +20,7 @@ from graspeval.physics.config import (
     object_body_parts,
     object_com_model,
 )
-from graspeval.physics.decompose import ConvexPart
+from graspeval.geometry.decompose import ConvexPart
 from graspeval.physics.hand_parts import hand_convex_parts
 
 __all__ = ["build_mjcf", "compile_scene", "configure_model", "simulate_mujoco", "step_model"]

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from graspeval.physics.config import SimConfig, SimResult, check_sim_inputs, make_result
-from graspeval.physics.decompose import DecompositionError
+from graspeval.geometry.decompose import DecompositionError
 from graspeval.physics.objfile import write_obj_f
 from graspeval.physics.pybullet_sd import create_collision_shape
 from graspeval.physics.vhacd import VhacdConfig, run_vhacd_file

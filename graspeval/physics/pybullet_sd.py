@@ -19,7 +19,7 @@ from graspeval.physics.config import (
     make_result,
     object_com_model,
 )
-from graspeval.physics.decompose import ConvexPart
+from graspeval.geometry.decompose import ConvexPart
 from graspeval.physics.hand_parts import hand_convex_parts
 from graspeval.physics.objfile import write_obj_f, write_parts_obj_f
 

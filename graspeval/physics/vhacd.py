@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from graspeval.physics.decompose import (
+from graspeval.geometry.decompose import (
     ConvexPart,
     DecompositionError,
     _check_mesh,

@@ -1,4 +1,4 @@
-"""Tests of graspeval.physics.decompose: coacd on a tiny L-shape, the cache, atomic writes."""
+"""Tests of graspeval.geometry.decompose: coacd on a tiny L-shape, the cache, atomic writes."""
 
 from __future__ import annotations
 
@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 import trimesh
 
-from graspeval.physics import decompose as dec
-from graspeval.physics.decompose import DecomposeConfig, reduce_hull
+from graspeval import files
+from graspeval.geometry import decompose as dec
+from graspeval.geometry.decompose import DecomposeConfig, reduce_hull
 
 
 @pytest.fixture(scope="module")
@@ -146,8 +147,9 @@ def test_cache_key_changes_with_config_and_version(l_shape, tmp_path, counting_c
 
 
 def test_write_failure_leaves_no_partial_file(l_shape, tmp_path, counting_coacd, monkeypatch):
-    def broken_savez(fh, **arrays):
-        fh.write(b"PK\x03\x04 partial")
+    def broken_savez(path, **arrays):
+        with open(path, "wb") as fh:
+            fh.write(b"PK\x03\x04 partial")
         raise OSError("disk full")
 
     monkeypatch.setattr(dec.np, "savez", broken_savez)
@@ -160,7 +162,7 @@ def test_interrupted_rename_leaves_no_file(l_shape, tmp_path, counting_coacd, mo
     def no_replace(src, dst):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(dec.os, "replace", no_replace)
+    monkeypatch.setattr(files.os, "replace", no_replace)
     with pytest.raises(KeyboardInterrupt):
         dec.load_or_decompose(*l_shape, dec.DecomposeConfig(), tmp_path)
     assert list(tmp_path.iterdir()) == []

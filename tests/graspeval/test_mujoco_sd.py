@@ -106,7 +106,7 @@ def _rotated_two_part_object():
 
     box = trimesh.creation.box((0.05, 0.03, 0.04))
     v, f = np.asarray(box.vertices), np.asarray(box.faces, dtype=np.int32)
-    from graspeval.physics.decompose import ConvexPart
+    from graspeval.geometry.decompose import ConvexPart
 
     parts = [ConvexPart(v + [0.0, 0.0, 0.01], f), ConvexPart(0.5 * v + [0.0, 0.0, -0.02], f)]
     pose = np.eye(4)

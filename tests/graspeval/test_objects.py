@@ -16,7 +16,7 @@ from graspeval.assets.objects import (
     UnknownObjectError,
 )
 from graspeval.paths import OBJECTS_DIR
-from graspeval.physics.decompose import DecomposeConfig, mesh_hash
+from graspeval.geometry.decompose import DecomposeConfig, mesh_hash
 
 SUMMARY_KEYS = {"id", "name", "proxy", "source", "vertices", "faces", "watertight", "volume_cm3", "convex_parts"}
 

@@ -14,7 +14,7 @@ from graspeval.physics.config import (
     SimulationError,
     free_fall_distance,
 )
-from graspeval.physics.decompose import ConvexPart
+from graspeval.geometry.decompose import ConvexPart
 from graspeval.physics.pybullet_sd import PYBULLET_LINEAR_DAMPING, PybulletSession, simulate_pybullet
 
 BOX_HALF = 0.025  # m

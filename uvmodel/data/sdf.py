@@ -146,7 +146,7 @@ def load_or_compute_sdf(vertices: np.ndarray, faces: np.ndarray, config: SDFConf
     cache_dir: default ``sdf_cache_dir()``. A 64^3 grid of a 16k-triangle scan takes some seconds
     to compute and 1 MB to store.
     """
-    from graspeval.physics.decompose import mesh_hash
+    from graspeval.geometry.decompose import mesh_hash
 
     key = f"{mesh_hash(vertices, faces)[:20]}_r{config.resolution}_p{config.padding_m:g}_b{config.band_m:g}" \
           f"_s{config.n_surface_samples}_k{config.refine_k}"

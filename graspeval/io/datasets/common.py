@@ -9,7 +9,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from graspeval.assets.hands import MANO_TO_FREIHAND
+from graspeval.assets.hand_model import MANO_TO_FREIHAND
 
 __all__ = [
     "DatasetError",

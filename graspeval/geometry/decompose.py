@@ -6,12 +6,12 @@ import dataclasses
 import hashlib
 import importlib.metadata
 import json
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+from graspeval.files import atomic_write
 
 __all__ = [
     "DecomposeConfig",
@@ -258,27 +258,11 @@ def unpack_parts(arrays) -> list[ConvexPart]:
     ]
 
 
-def _atomic_write_bytes(path: Path, writer) -> None:
-    """Call ``writer(file)`` on a temporary file beside ``path``, then rename it over ``path``."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            writer(fh)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 def save_parts(path: Path, parts: list[ConvexPart], record: dict) -> None:
     """Write parts and their JSON record (a 0-d string array ``record``) to ``path`` atomically."""
     arrays = pack_parts(parts)
     arrays["record"] = np.array(json.dumps(record, sort_keys=True))
-    _atomic_write_bytes(Path(path), lambda fh: np.savez(fh, **arrays))
+    atomic_write(path, lambda tmp: np.savez(tmp, **arrays))
 
 
 def load_parts(path: Path) -> tuple[list[ConvexPart], dict]:
