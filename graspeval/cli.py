@@ -94,36 +94,60 @@ def validate_cmd(path: Path = typer.Argument(..., help="Prediction or ground-tru
                   + (f", with {', '.join(extra)}" if extra else ""), highlight=False)
 
 
+# The options `evaluate` and `sd` share (graspeval.runner.evaluation.RunConfig): one meaning in both.
+WorkersOpt = typer.Option("auto", "--workers", help="Worker processes: a number, or auto (one per core). The numbers do not depend on it.")
+SchedulerOpt = typer.Option(None, "--scheduler", help="Dask scheduler address, e.g. tcp://host:8786 (instead of local processes).")
+SkipInvalidOpt = typer.Option(False, "--skip-invalid", help="Evaluate the valid samples; list the others in metrics.json.")
+EnginesOpt = typer.Option("pybullet,mujoco", "--engines", help="pybullet (SD) and/or mujoco (the convex-hand cross-check, about a quarter of the time); pybullet alone skips the cross-check.")
+ProtocolOpt = typer.Option("obman", "--protocol", help="SD protocol: obman (cached coacd parts) | obman-vhacd (pybullet V-HACD, reference parameters) | obman-exact (obman_train step for step, V-HACD per sample: slow).")
+HandGeometryOpt = typer.Option("concave", "--hand-geometry", help="SD hand: concave (protocol) | convex (screening: one hull per hand part).")
+FailureValueOpt = typer.Option(None, "--failure-value", help="SD in metres given to a failed sample (GraspTTA: 0.10); failures are still counted.")
+StableThresholdOpt = typer.Option(2.0, "--stable-threshold", help="Cross-check: stable when SD < this, cm.")
+SdJitterOpt = typer.Option(0, "--sd-jitter", min=0, help="K extra SD simulations per sample with the scene translated by sub-millimetre offsets: SD's own noise.")
+SeedOpt = typer.Option(0, "--seed", help="Seed of the --sd-jitter offsets.")
+NoProgressOpt = typer.Option(False, "--no-progress", help="No progress bar.")
+
+
+def _run_options(workers: str, scheduler: str | None, objects: Path | None, mano_dir: Path | None, skip_invalid: bool,
+                 engines: str, protocol: str, hand_geometry: str, failure_value: float | None,
+                 stable_threshold: float, sd_jitter: int, seed: int, no_progress: bool) -> dict:
+    """The shared options as RunConfig fields (ValueError naming the option on a bad value)."""
+    from graspeval.runner.evaluation import resolve_workers
+    from graspeval.sd import parse_engines
+
+    resolve_workers(workers)
+    return dict(workers=workers, scheduler=scheduler, objects_dir=objects, mano_dir=mano_dir,
+                skip_invalid=skip_invalid, engines=parse_engines(engines), protocol=protocol,
+                hand_geometry=hand_geometry, failure_value_m=failure_value, stable_threshold_cm=stable_threshold,
+                sd_jitter=sd_jitter, seed=seed, progress=not no_progress)
+
+
 @app.command("evaluate")
 def evaluate_cmd(pred: Path = typer.Argument(..., help="Prediction file (schema v1 .npz)."),
                  out: Path = typer.Option(..., "--out", help="Run folder: metrics.json, per_sample.csv, results.sqlite (resumable)."),
                  gt: Optional[Path] = typer.Option(None, "--gt", help="Ground truth (schema v1), matched by sample_id; adds accuracy metrics."),
                  objects: Optional[Path] = ObjectsOpt, mano_dir: Optional[Path] = ManoOpt,
-                 workers: int = typer.Option(1, "--workers", min=1, help="Worker processes."),
-                 skip_invalid: bool = typer.Option(False, "--skip-invalid", help="Evaluate the valid samples; list the others in metrics.json."),
+                 workers: str = WorkersOpt, scheduler: Optional[str] = SchedulerOpt,
+                 skip_invalid: bool = SkipInvalidOpt,
                  no_sim: bool = typer.Option(False, "--no-sim", help="Skip the simulation (SD)."),
                  pd_mode: str = typer.Option("default", "--pd-mode", help="default | grasptta | cpf (published ray test, artefacts included; see README)"),
                  siv_mode: str = typer.Option("solid", "--siv-mode", help="solid | legacy-surface (GraspTTA surface voxels, posed object, open hand)"),
                  siv_exact: bool = typer.Option(False, "--siv-exact", help="Also siv_exact_cm3: exact intersection volume by mesh booleans (watertight objects)."),
-                 sd_jitter: int = typer.Option(0, "--sd-jitter", min=0, help="K extra SD simulations per sample with the scene translated by sub-millimetre offsets: SD's own noise."),
-                 seed: int = typer.Option(0, "--seed", help="Seed of the --sd-jitter offsets."),
-                 sd_protocol: str = typer.Option("obman", "--protocol", help="SD protocol: obman | obman-vhacd | obman-exact (see graspeval sd --help)."),
-                 engines: str = typer.Option("pybullet,mujoco", "--engines", help="pybullet (SD) and/or mujoco (the convex-hand cross-check, about a quarter of the time); pybullet alone skips the cross-check."),
-                 no_progress: bool = typer.Option(False, "--no-progress", help="No progress bar."),
+                 engines: str = EnginesOpt, sd_protocol: str = ProtocolOpt, hand_geometry: str = HandGeometryOpt,
+                 failure_value: Optional[float] = FailureValueOpt, stable_threshold: float = StableThresholdOpt,
+                 sd_jitter: int = SdJitterOpt, seed: int = SeedOpt, no_progress: bool = NoProgressOpt,
                  preset: str = typer.Option("default", "--preset", help="Metrics the report leads with: default | freihand | ho3d | dexycb.")) -> None:
     """Score predictions: PD, SIV, contact (and SD); with --gt also MPJPE, MPVPE, F-scores, AUC."""
     from graspeval.evaluate import EvaluateConfig, evaluate
     from graspeval.io import SchemaError
     from graspeval.metrics.penetration import PenetrationConfig
     from graspeval.runner.store import StoreMismatchError
-    from graspeval.sd import parse_engines
 
     try:
+        shared = _run_options(workers, scheduler, objects, mano_dir, skip_invalid, engines, sd_protocol, hand_geometry,
+                              failure_value, stable_threshold, sd_jitter, seed, no_progress)
         config = EvaluateConfig(penetration=PenetrationConfig(pd_mode=pd_mode, siv_mode=siv_mode),
-                                objects_dir=objects, mano_dir=mano_dir, workers=workers,
-                                skip_invalid=skip_invalid, simulate=not no_sim, progress=not no_progress,
-                                siv_exact=siv_exact, preset=preset, sd_jitter=sd_jitter, seed=seed,
-                                sd_protocol=sd_protocol, sd_engines=parse_engines(engines))
+                                simulate=not no_sim, siv_exact=siv_exact, preset=preset, **shared)
         doc = evaluate(pred, out, gt, config)
     except SchemaError as err:
         _fail([str(p) for p in err.problems])
@@ -136,28 +160,21 @@ def evaluate_cmd(pred: Path = typer.Argument(..., help="Prediction file (schema 
 @app.command("sd")
 def sd_cmd(pred: Path = typer.Argument(..., help="Prediction file (schema v1 .npz)."),
            out: Path = typer.Option(..., "--out", help="Run folder: metrics.json, per_sample.csv, results.sqlite (resumable)."),
-           engines: str = typer.Option("pybullet,mujoco", "--engines", help="pybullet (SD) and/or mujoco (convex-hand cross-check)."),
-           workers: int = typer.Option(1, "--workers", min=1, help="Worker processes (a crash loses only its sample)."),
-           scheduler: Optional[str] = typer.Option(None, "--scheduler", help="Dask scheduler address, e.g. tcp://host:8786."),
+           engines: str = EnginesOpt, workers: str = WorkersOpt, scheduler: Optional[str] = SchedulerOpt,
            objects: Optional[Path] = ObjectsOpt, mano_dir: Optional[Path] = ManoOpt,
-           protocol: str = typer.Option("obman", "--protocol", help="obman (cached coacd parts) | obman-vhacd (pybullet V-HACD, reference parameters) | obman-exact (obman_train step for step, V-HACD per sample: slow)."),
-           hand_geometry: str = typer.Option("concave", "--hand-geometry", help="concave (protocol) | convex (screening: one hull per hand part)."),
-           failure_value: Optional[float] = typer.Option(None, "--failure-value", help="SD in metres given to a failed sample (GraspTTA: 0.10); failures are still counted."),
-           stable_threshold: float = typer.Option(2.0, "--stable-threshold", help="Cross-check: stable when SD < this, cm."),
-           skip_invalid: bool = typer.Option(False, "--skip-invalid", help="Simulate the valid samples; list the others in metrics.json."),
-           sd_jitter: int = typer.Option(0, "--sd-jitter", min=0, help="K extra pybullet runs per sample with the scene translated by sub-millimetre offsets: SD's own noise."),
-           seed: int = typer.Option(0, "--seed", help="Seed of the --sd-jitter offsets."),
-           no_progress: bool = typer.Option(False, "--no-progress", help="No progress bar.")) -> None:
-    """Simulation Displacement alone: pybullet (obman protocol) and the MuJoCo cross-check."""
+           protocol: str = ProtocolOpt, hand_geometry: str = HandGeometryOpt,
+           failure_value: Optional[float] = FailureValueOpt, stable_threshold: float = StableThresholdOpt,
+           skip_invalid: bool = SkipInvalidOpt, sd_jitter: int = SdJitterOpt, seed: int = SeedOpt,
+           no_progress: bool = NoProgressOpt) -> None:
+    """Simulation Displacement alone: pybullet (obman protocol) and the MuJoCo cross-check; a crash loses only its sample."""
     from graspeval.io import SchemaError
     from graspeval.runner.store import StoreMismatchError
-    from graspeval.sd import SDRunConfig, parse_engines, run_sd
+    from graspeval.sd import SDRunConfig, run_sd
 
     try:
-        config = SDRunConfig(engines=parse_engines(engines), protocol=protocol, hand_geometry=hand_geometry,
-                             failure_value_m=failure_value, stable_threshold_cm=stable_threshold, workers=workers,
-                             scheduler=scheduler, objects_dir=objects, mano_dir=mano_dir,
-                             skip_invalid=skip_invalid, progress=not no_progress, sd_jitter=sd_jitter, seed=seed)
+        config = SDRunConfig(**_run_options(workers, scheduler, objects, mano_dir, skip_invalid, engines, protocol,
+                                            hand_geometry, failure_value, stable_threshold, sd_jitter, seed,
+                                            no_progress))
         doc = run_sd(pred, out, config)
     except SchemaError as err:
         _fail([str(p) for p in err.problems])

@@ -8,11 +8,16 @@ from typing import Any
 
 import numpy as np
 
+from graspeval.assets.hands import load_topology
 from graspeval.files import sha256_file
-from graspeval.io.schema import HandSet, Problem, SchemaError
+from graspeval.geometry.capping import boundary_loops, cap_holes
+from graspeval.io.schema import HandSet
 from graspeval.metrics.penetration import PenetrationConfig
 from graspeval.report.metrics_json import AUC_ZERO_M
-from graspeval.runner.jobs import FSCORE_THRESHOLDS_M, SampleJob, Simulator, WorkerSpec
+from graspeval.report.presets import resolve_preset
+from graspeval.report.run_outputs import write_run_outputs
+from graspeval.runner.evaluation import RunConfig, load_inputs, run_samples, sample_jobs
+from graspeval.runner.jobs import FSCORE_THRESHOLDS_M, Simulator, WorkerSpec
 
 __all__ = ["EvaluateConfig", "evaluate"]
 
@@ -20,41 +25,18 @@ SIM_UNAVAILABLE = "simulation not available yet in this version; evaluated as --
 
 
 @dataclass(frozen=True)
-class EvaluateConfig:
-    """Options of one evaluation run (protocol defaults from PROTOCOLS.md)."""
+class EvaluateConfig(RunConfig):
+    """Options of one evaluation run (protocol defaults from PROTOCOLS.md); the shared ones in ``RunConfig``."""
 
     penetration: PenetrationConfig = PenetrationConfig()
-    objects_dir: Path | None = None  # extra or overriding objects
-    mano_dir: Path | None = None  # the user's MANO folder (mano-* predictions)
-    workers: int = 1  # processes
-    skip_invalid: bool = False  # evaluate the valid samples, list the others in metrics.json
     simulate: bool = True  # False: --no-sim
-    progress: bool = True  # progress bar on stderr
-    report: bool = True  # write report.md + report.html (graspeval report DIR rebuilds them)
     siv_exact: bool = False  # also siv_exact_cm3 by manifold3d booleans (watertight objects only)
     preset: str = "default"  # which metrics the report leads with (graspeval.report.presets)
-    sd_jitter: int = 0  # K extra pybullet runs per sample with the scene translated (graspeval.physics.jitter)
-    seed: int = 0  # the jitter offsets' seed
-    sd_protocol: str = "obman"  # SD protocol: obman | obman-vhacd | obman-exact (graspeval.physics.simulator)
-    sd_engines: tuple[str, ...] = ("pybullet", "mujoco")  # pybullet SD and the MuJoCo cross-check (--engines)
-
-
-def _read(path: Path, config: EvaluateConfig) -> HandSet:
-    from graspeval.io import read_hand_set
-    from graspeval.io.library import library_validators
-
-    hand_model_verts, known = library_validators(config.objects_dir, config.mano_dir)
-    return read_hand_set(path, skip_invalid=config.skip_invalid, hand_model_verts=hand_model_verts,
-                         is_known_object=known)
 
 
 def _closed_faces(hs: HandSet, mano_dir: Path | None) -> tuple[np.ndarray, np.ndarray, dict[str, Any], Any]:
     """(faces, closed faces, protocol entry, topology or None) of the prediction's hand."""
-    from graspeval.geometry.capping import boundary_loops, cap_holes
-
     if hs.hand_model != "custom":
-        from graspeval.assets.hands import load_topology
-
         topo = load_topology(hs.hand_model, mano_dir)
         return topo.faces, topo.faces_closed, {"method": "topology faces_closed",
                                                "cap_faces": int(len(topo.faces_closed) - len(topo.faces))}, topo
@@ -73,8 +55,6 @@ def _joints(hs: HandSet, topo: Any, mano_dir: Path | None = None) -> np.ndarray 
     if hs.hand_verts is None:
         return None
     if topo is None and hs.kind == "hand-only" and hs.hand_model != "custom":  # no faces loaded: only the regressor
-        from graspeval.assets.hands import load_topology
-
         topo = load_topology(hs.hand_model, mano_dir)
     return None if topo is None else topo.joints_from_vertices(hs.hand_verts)
 
@@ -94,50 +74,6 @@ def _scope(pred: HandSet, gt: HandSet | None) -> tuple[str, dict[str, str]]:
     if kind == "hand-only" and "vertex_accuracy" in skipped:
         kind = "joints-only"
     return kind, skipped
-
-
-def _match(pred: HandSet, gt: HandSet) -> tuple[dict[str, list[str]], list[Problem]]:
-    """Per-sample reasons that pair prediction and ground truth fails; file-level problems."""
-    if pred.hand_verts is not None and gt.hand_verts is not None and pred.hand_verts.shape[1] != gt.hand_verts.shape[1]:
-        return {}, [Problem(gt.path, "hand_verts", f"expected {pred.hand_verts.shape[1]} vertices per hand "
-                            f"(as the prediction), got {gt.hand_verts.shape[1]}")]
-    reasons: dict[str, list[str]] = {}
-    gidx, pidx = gt.index_of(), pred.index_of()
-    for sid, i in pidx.items():
-        if sid in gt.invalid:
-            reasons.setdefault(sid, []).extend(f"ground truth {r}" for r in gt.invalid[sid])
-        elif sid not in gidx:
-            reasons.setdefault(sid, []).append(f"sample_id: no ground truth with this id in {gt.path}")
-        elif gt.object_id is not None and pred.object_id is not None and \
-                str(gt.object_id[gidx[sid]]) != str(pred.object_id[i]):
-            reasons.setdefault(sid, []).append(
-                f"object_id: expected {gt.object_id[gidx[sid]]!r} (ground truth), got {pred.object_id[i]!r}")
-    for sid in gidx:
-        if sid not in pidx and sid not in pred.invalid:
-            reasons.setdefault(sid, []).append(f"sample_id: ground truth without a prediction in {pred.path}")
-    return reasons, []
-
-
-def _jobs(pred: HandSet, gt: HandSet | None, pred_joints, gt_joints, skip: set[str]) -> list[SampleJob]:
-    gidx = gt.index_of() if gt is not None else {}
-    jobs = []
-    for i, sid in enumerate(str(s) for s in pred.sample_id):
-        if sid in skip:
-            continue
-        g = gidx.get(sid)
-        gt_part: dict[str, Any] = {}
-        if g is not None:
-            gt_part = {"gt_verts": None if gt.hand_verts is None else gt.hand_verts[g],
-                       "gt_object_pose": None if gt.object_pose is None else gt.object_pose[g],
-                       "gt_joints": None if gt_joints is None else gt_joints[g],
-                       "gt_contact": None if gt.contact is None else gt.contact[g]}
-        jobs.append(SampleJob(
-            position=i, sample_id=sid, object_id=None if pred.object_id is None else str(pred.object_id[i]),
-            hand_verts=None if pred.hand_verts is None else pred.hand_verts[i],
-            object_pose=None if pred.object_pose is None else pred.object_pose[i],
-            hand_joints=None if pred_joints is None else pred_joints[i],
-            contact=None if pred.contact is None else pred.contact[i], **gt_part))
-    return jobs
 
 
 def _protocol(config: EvaluateConfig, pred: HandSet, closed: dict[str, Any], with_gt: bool,
@@ -177,33 +113,6 @@ def _protocol(config: EvaluateConfig, pred: HandSet, closed: dict[str, Any], wit
     }
 
 
-def _load_inputs(pred_path: Path, gt_path: Path | None, config: EvaluateConfig):
-    """(pred, gt, invalid reasons); raises SchemaError with every problem unless skipping."""
-    problems: list[Problem] = []
-    pred = gt = None
-    for which, path in (("pred", pred_path), ("gt", gt_path)):
-        if path is None:
-            continue
-        try:
-            hs = _read(path, config)
-        except SchemaError as err:
-            problems.extend(err.problems)
-            continue
-        pred, gt = (hs, gt) if which == "pred" else (pred, hs)
-    if problems:
-        raise SchemaError(problems)
-    reasons: dict[str, list[str]] = {k: list(v) for k, v in pred.invalid.items()}
-    if gt is not None:
-        pair, file_level = _match(pred, gt)
-        if file_level:
-            raise SchemaError(file_level)
-        if pair and not config.skip_invalid:
-            raise SchemaError([Problem(str(pred_path), "sample_id", "; ".join(r), sid) for sid, r in pair.items()])
-        for sid, r in pair.items():
-            reasons.setdefault(sid, []).extend(r)
-    return pred, gt, reasons
-
-
 def evaluate(pred_path: str | Path, out_dir: str | Path, gt_path: str | Path | None = None,
              config: EvaluateConfig = EvaluateConfig(), simulator: Simulator | None = None) -> dict[str, Any]:
     """Evaluate a prediction file (schema v1), optionally against ground truth matched by sample_id.
@@ -220,49 +129,31 @@ def evaluate(pred_path: str | Path, out_dir: str | Path, gt_path: str | Path | N
     Returns:
         the metrics.json document.
     """
-    from graspeval.report.metrics_json import write_metrics
-    from graspeval.runner.execute import run_jobs
-    from graspeval.runner.store import ResultStore
-
     pred_path, gt_path = Path(pred_path), None if gt_path is None else Path(gt_path)
-    from graspeval.report.presets import resolve_preset
-
     resolve_preset(config.preset)
-    pred, gt, reasons = _load_inputs(pred_path, gt_path, config)
+    inputs = load_inputs(pred_path, gt_path, config)
+    pred, gt, reasons = inputs.pred, inputs.gt, inputs.reasons
     scope = _scope(pred, gt)
     if gt is None and pred.hand_verts is None:
         raise ValueError(f"{pred_path}: a joints-only prediction has nothing to judge without --gt (no mesh, no object)")
     if not config.simulate or "simulation" in scope[1]:
         simulator = None
-    elif simulator is None:  # the obman protocol with the MuJoCo cross-check (graspeval sd for options)
-        from graspeval.physics.simulator import make_simulator
-
-        simulator = make_simulator(pred.hand_model, config.mano_dir, jitter=config.sd_jitter, seed=config.seed,
-                                   protocol=config.sd_protocol, engines=config.sd_engines)
+    elif simulator is None:  # the SD options of the config (default: obman with the MuJoCo cross-check)
+        simulator = config.simulator(pred.hand_model)
     if scope[0] == "full":
         faces, faces_closed, closed, topo = _closed_faces(pred, config.mano_dir)
     else:  # no penetration, contact or simulation: the mesh's faces are not needed
         faces = faces_closed = np.zeros((0, 3), np.int32)
         closed, topo = {"method": f"none ({scope[0]} evaluation)", "cap_faces": 0}, None
     gt_joints = None if gt is None else _joints(gt, topo, config.mano_dir)
-    jobs = _jobs(pred, gt, _joints(pred, topo, config.mano_dir), gt_joints, set(reasons))
+    jobs = sample_jobs(pred, gt, _joints(pred, topo, config.mano_dir), gt_joints, set(reasons))
     protocol = _protocol(config, pred, closed, gt is not None, simulator, scope)
-    inputs = {"pred": sha256_file(pred_path), "gt": None if gt_path is None else sha256_file(gt_path),
+    hashes = {"pred": sha256_file(pred_path), "gt": None if gt_path is None else sha256_file(gt_path),
               "objects_dir": None if config.objects_dir is None else str(Path(config.objects_dir).resolve())}
     spec = WorkerSpec(hand_faces=faces, hand_faces_closed=faces_closed, penetration=config.penetration,
                       objects_dir=config.objects_dir, simulator=simulator, siv_exact=config.siv_exact)
-    with ResultStore(out_dir, {k: v for k, v in protocol.items() if k != "simulation_status"}, inputs) as store:
-        run_jobs(jobs, spec, store, config.workers, config.progress)
-        wanted = {j.sample_id for j in jobs}
-        results = [r for r in store.all_results() if r.sample_id in wanted]
-    invalid = [{"sample_id": sid, "reasons": r} for sid, r in reasons.items()]
+    results = run_samples(out_dir, jobs, spec, {k: v for k, v in protocol.items() if k != "simulation_status"},
+                          hashes, config)
     object_ids = {str(s): "" if pred.object_id is None else str(pred.object_id[i]) for i, s in enumerate(pred.sample_id)}
-    doc = write_metrics(out_dir, results, object_ids, protocol, invalid)
-    from graspeval.report.rundir import write_sources
-
-    write_sources(out_dir, pred_path, gt_path, config.objects_dir, config.mano_dir)
-    if config.report:
-        from graspeval.report.run_report import write_report
-
-        write_report(out_dir)
-    return doc
+    return write_run_outputs(out_dir, results, object_ids, protocol, reasons, pred_path, gt_path, config.objects_dir,
+                             config.mano_dir, config.report)

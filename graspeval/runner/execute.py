@@ -13,7 +13,9 @@ from graspeval.runner.jobs import JobResult, SampleJob, WorkerSpec, run_job
 from graspeval.runner.pool import Task, run_tasks
 from graspeval.runner.store import ResultStore
 
-__all__ = ["CRASH_ENV", "CRASH_ONCE_ENV", "ERR_CRASHED", "MAX_ATTEMPTS", "isolated_results", "run_jobs"]
+__all__ = ["CRASH_ENV", "CRASH_ONCE_ENV", "ERRORS_LOG", "ERR_CRASHED", "MAX_ATTEMPTS", "isolated_results", "run_jobs"]
+
+ERRORS_LOG = "errors.log"  # in the run folder: the traceback of every failed sample, appended as they come
 
 # Test-only hooks: a worker process given the sample with this id kills itself with SIGSEGV; with
 # CRASH_ONCE_ENV naming a folder, only the first time (it leaves a marker file there).
@@ -108,5 +110,13 @@ def run_jobs(jobs: Iterable[SampleJob], spec: WorkerSpec, store: ResultStore, wo
         task = bar.add_task("evaluate", total=len(todo))
         for result in _results(todo, spec, workers, isolated, scheduler):
             store.put(result.sample_id, result.position, result.status, result.metrics, result.error)
+            if result.traceback is not None:
+                _log_failure(store.path.parent / ERRORS_LOG, result)
             bar.advance(task)
     return len(todo)
+
+
+def _log_failure(path, result: JobResult) -> None:
+    """Append a failed sample's reason and traceback to the run's errors.log."""
+    with open(path, "a", encoding="utf-8") as fh:
+        fh.write(f"--- sample {result.sample_id}: {result.error}\n{result.traceback.rstrip()}\n")

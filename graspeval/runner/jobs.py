@@ -10,8 +10,11 @@ from typing import Any, Callable, Mapping
 import numpy as np
 
 from graspeval.metrics.penetration import ObjectGeometry, PenetrationConfig
+from graspeval.physics.simulator import SIMULATION_ERRORS
 
 __all__ = [
+    "DATA_ERRORS",
+    "ERR_INTERNAL",
     "SIM_FIELDS",
     "JobResult",
     "SampleJob",
@@ -26,8 +29,10 @@ FSCORE_THRESHOLDS_M = (0.005, 0.015)
 
 # A simulator takes (hand_verts (V, 3) metres camera frame, hand_faces (F, 3), object model,
 # object_pose (4, 4)) and returns a mapping with some of sd_cm, sd_mujoco_cm, sd_convex_hand_cm.
-# It raises to report a failure; the message goes to ``sim_error`` and the sample stays ok. It may also
-# return ``sim_error`` itself (a partial failure: one engine failed, the others gave values).
+# It raises one of ``SIMULATION_ERRORS`` (graspeval.physics.simulator) to report a simulation failure: the
+# message goes to ``sim_error`` and the sample stays ok. It may also return ``sim_error`` itself (a partial
+# failure: one engine failed, the others gave values). Any other exception is a bug: the sample is marked
+# an internal error (``ERR_INTERNAL``) and the traceback goes to the run's errors.log.
 Simulator = Callable[[np.ndarray, np.ndarray, Any, np.ndarray], Mapping[str, float | None]]
 
 
@@ -66,6 +71,12 @@ class SampleJob:
     gt_contact: np.ndarray | None = None
 
 
+# Errors a sample's own data can cause (a bad mesh file, an array of the wrong shape); any other exception
+# escaping a job is a bug of graspeval or of a simulator hook and is reported as one.
+DATA_ERRORS = (ValueError, KeyError, OSError) + SIMULATION_ERRORS
+ERR_INTERNAL = "internal error (a bug, not a property of the sample; traceback in errors.log): "
+
+
 @dataclass(frozen=True)
 class JobResult:
     """A job's outcome; ``metrics`` holds JSON values in metres / m^3 (see ``run_job``)."""
@@ -75,6 +86,7 @@ class JobResult:
     status: str  # "ok" or "failed"
     metrics: Mapping[str, Any]
     error: str | None = None
+    traceback: str | None = None  # the failure's traceback (the runner appends it to the run's errors.log)
 
 
 _OBJECTS: dict[tuple[str | None, str], tuple[Any, ObjectGeometry]] = {}
@@ -169,7 +181,7 @@ def _simulate(spec: WorkerSpec, job: SampleJob, model: Any) -> dict[str, Any]:
     try:
         values = spec.simulator(np.asarray(job.hand_verts, np.float64), spec.hand_faces, model,
                                 np.asarray(job.object_pose, np.float64))
-    except Exception as err:  # a simulation failure is recorded, never fatal
+    except SIMULATION_ERRORS as err:  # a simulation failure is recorded, never fatal; anything else is a bug
         out["sim_error"] = f"{type(err).__name__}: {err}"
         return out
     for key in SIM_FIELDS[:-1]:
@@ -228,10 +240,15 @@ def run_job(spec: WorkerSpec, job: SampleJob) -> JobResult:
     f15_unaligned, joint_errors_m / rr_ / pa_ / st_joint_errors_m (21 floats each, for the PCK AUCs); and
     ``SIM_FIELDS`` (None when simulation is off). A sample without object or vertices (hand-only or
     joints-only) has only the accuracy keys set, the geometry ones None.
+
+    A sample whose own data fails (``DATA_ERRORS``) is ``failed`` with the reason; any other exception is
+    a bug, recorded as ``failed`` with ``ERR_INTERNAL`` before the reason. Both carry the traceback.
     """
     try:
         return JobResult(job.position, job.sample_id, "ok", _metrics(spec, job))
     except Exception as err:  # one bad sample never stops the run
         last = traceback.extract_tb(err.__traceback__)[-1]
         where = f" (at {Path(last.filename).name}:{last.lineno})"
-        return JobResult(job.position, job.sample_id, "failed", {}, f"{type(err).__name__}: {err}{where}")
+        kind = "" if isinstance(err, DATA_ERRORS) else ERR_INTERNAL
+        return JobResult(job.position, job.sample_id, "failed", {}, f"{kind}{type(err).__name__}: {err}{where}",
+                         traceback.format_exc())

@@ -254,7 +254,13 @@ def test_failed_sample_is_recorded_not_raised(files):
 
 
 def _broken_simulator(hand_verts, hand_faces, model, pose):
-    raise RuntimeError("object flew off")
+    from graspeval.physics.config import LaunchedAwayError
+
+    raise LaunchedAwayError("object flew off")
+
+
+def _buggy_simulator(hand_verts, hand_faces, model, pose):
+    return {"sd_cm": len(None)}  # a programming error, not a physics failure
 
 
 def test_simulator_hook_failure_is_per_sample(files):
@@ -265,8 +271,28 @@ def test_simulator_hook_failure_is_per_sample(files):
     job = SampleJob(position=0, sample_id="s0", object_id=OBJECT, hand_verts=files["verts"][0],
                     object_pose=files["poses"][0])
     result = run_job(spec, job)
-    assert result.status == "ok" and result.metrics["sim_error"] == "RuntimeError: object flew off"
+    assert result.status == "ok" and result.metrics["sim_error"] == "LaunchedAwayError: object flew off"
     assert result.metrics["sd_cm"] is None and result.metrics["contact_iou"] is None
+
+
+def test_a_bug_in_the_simulation_is_an_internal_error_with_its_traceback_logged(files, tmp_path):
+    from graspeval.assets.hands import load_topology
+    from graspeval.runner.execute import ERRORS_LOG, run_jobs
+    from graspeval.runner.jobs import ERR_INTERNAL
+    from graspeval.runner.store import ResultStore
+
+    topo = load_topology("openhand-right")
+    spec = WorkerSpec(hand_faces=topo.faces, hand_faces_closed=topo.faces_closed, simulator=_buggy_simulator)
+    job = SampleJob(position=0, sample_id="s0", object_id=OBJECT, hand_verts=files["verts"][0],
+                    object_pose=files["poses"][0])
+    result = run_job(spec, job)
+    assert result.status == "failed" and result.error.startswith(ERR_INTERNAL + "TypeError")
+    with ResultStore(tmp_path, {"p": 1}, {"i": 1}) as store:
+        run_jobs([job], spec, store, progress=False)
+        [stored] = store.all_results()
+    assert stored.status == "failed" and stored.error.startswith(ERR_INTERNAL)
+    log = (tmp_path / ERRORS_LOG).read_text()
+    assert "--- sample s0: " + ERR_INTERNAL in log and "in _buggy_simulator" in log and "len(None)" in log
 
 
 def test_custom_open_hand_is_capped(files, tmp_path):
