@@ -16,6 +16,8 @@ __all__ = [
     "NonFiniteStateError",
     "LaunchedAwayError",
     "MeshRejectedError",
+    "SimulationInputError",
+    "EngineUnavailableError",
     "ERR_NON_FINITE",
     "ERR_LAUNCHED",
     "ERR_MESH",
@@ -50,6 +52,14 @@ class LaunchedAwayError(SimulationError):
 
 class MeshRejectedError(SimulationError):
     """The engine refused a collision mesh (degenerate, empty, or malformed)."""
+
+
+class SimulationInputError(SimulationError, ValueError):
+    """A sample's scene cannot be simulated as given (wrong shapes, a non-rigid pose); also a ValueError."""
+
+
+class EngineUnavailableError(SimulationError):
+    """The physics engine could not be started (pybullet.connect failed)."""
 
 
 @dataclass(frozen=True)
@@ -145,28 +155,28 @@ def check_sim_inputs(hand_verts: np.ndarray, hand_faces: np.ndarray, object_part
                      object_pose: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Validate one sample's inputs; returns float64 verts (V, 3), int32 faces (F, 3), float64 pose (4, 4).
 
-    Raises ValueError for wrong shapes or a non-rigid pose, NonFiniteStateError for NaN/Inf input.
+    Raises SimulationInputError (a ValueError) for wrong shapes or a non-rigid pose, NonFiniteStateError for NaN/Inf input.
     """
     v = np.asarray(hand_verts, dtype=np.float64)
     f = np.asarray(hand_faces)
     pose = np.asarray(object_pose, dtype=np.float64)
     if v.ndim != 2 or v.shape[1] != 3 or v.shape[0] < 4:
-        raise ValueError(f"hand_verts: expected (V>=4, 3) float, metres, got {v.shape}")
+        raise SimulationInputError(f"hand_verts: expected (V>=4, 3) float, metres, got {v.shape}")
     if f.ndim != 2 or f.shape[1] != 3 or not np.issubdtype(f.dtype, np.integer):
-        raise ValueError(f"hand_faces: expected (F, 3) int, got {f.shape} {f.dtype}")
+        raise SimulationInputError(f"hand_faces: expected (F, 3) int, got {f.shape} {f.dtype}")
     if f.size and (f.min() < 0 or f.max() >= v.shape[0]):
-        raise ValueError(f"hand_faces: expected indices in [0, {v.shape[0]}), got [{f.min()}, {f.max()}]")
+        raise SimulationInputError(f"hand_faces: expected indices in [0, {v.shape[0]}), got [{f.min()}, {f.max()}]")
     if pose.shape != (4, 4):
-        raise ValueError(f"object_pose: expected (4, 4) float, got {pose.shape}")
+        raise SimulationInputError(f"object_pose: expected (4, 4) float, got {pose.shape}")
     if not object_parts:
-        raise ValueError("object_parts: expected at least one ConvexPart, got none")
+        raise SimulationInputError("object_parts: expected at least one ConvexPart, got none")
     if not np.isfinite(v).all():
         raise NonFiniteStateError(ERR_NON_FINITE.format(what="hand_verts holds NaN or Inf"))
     if not np.isfinite(pose).all():
         raise NonFiniteStateError(ERR_NON_FINITE.format(what="object_pose holds NaN or Inf"))
     rot = pose[:3, :3]
     if not np.allclose(rot @ rot.T, np.eye(3), atol=1e-4) or np.linalg.det(rot) < 0:
-        raise ValueError("object_pose: expected a rigid transform (orthonormal rotation, det +1)")
+        raise SimulationInputError("object_pose: expected a rigid transform (orthonormal rotation, det +1)")
     return v, f.astype(np.int32), pose
 
 
@@ -179,7 +189,7 @@ def object_com_model(object_parts: list, object_com: np.ndarray | None) -> np.nd
     if object_com is not None:
         com = np.asarray(object_com, dtype=np.float64)
         if com.shape != (3,) or not np.isfinite(com).all():
-            raise ValueError(f"object_com: expected (3,) finite float, metres, got {com.shape}")
+            raise SimulationInputError(f"object_com: expected (3,) finite float, metres, got {com.shape}")
         return com
     return np.concatenate([np.asarray(p.vertices, dtype=np.float64) for p in object_parts]).mean(axis=0)
 

@@ -8,8 +8,9 @@ from pathlib import Path
 
 import numpy as np
 
-from graspeval.physics.config import SimConfig, SimResult, check_sim_inputs, make_result
 from graspeval.geometry.decompose import DecompositionError
+from graspeval.physics.config import (EngineUnavailableError, SimConfig, SimResult, SimulationInputError,
+                                      check_sim_inputs, make_result)
 from graspeval.physics.objfile import write_obj_f
 from graspeval.physics.pybullet_sd import create_collision_shape
 from graspeval.physics.vhacd import VhacdConfig, run_vhacd_file
@@ -72,7 +73,7 @@ def simulate_obman_exact(hand_verts: np.ndarray, hand_faces: np.ndarray, object_
     start = time.perf_counter()
     obj_v = np.asarray(object_verts, dtype=np.float64)
     if obj_v.ndim != 2 or obj_v.shape[1] != 3 or len(obj_v) < 4 or not np.isfinite(obj_v).all():
-        raise ValueError(f"object_verts: expected (V>=4, 3) finite float, metres, got {obj_v.shape}")
+        raise SimulationInputError(f"object_verts: expected (V>=4, 3) finite float, metres, got {obj_v.shape}")
     verts, faces, pose = check_sim_inputs(hand_verts, hand_faces, [obj_v], object_pose)
     posed = obj_v @ pose[:3, :3].T + pose[:3, 3]
     com = np.mean(posed, axis=0)
@@ -86,7 +87,7 @@ def simulate_obman_exact(hand_verts: np.ndarray, hand_faces: np.ndarray, object_
             raise DecompositionError("pybullet.vhacd wrote no output")
         cid = p.connect(p.DIRECT)
         if cid < 0:
-            raise RuntimeError("pybullet.connect(DIRECT) failed")
+            raise EngineUnavailableError("pybullet.connect(DIRECT) failed")
         try:
             pos, quat = _step(p, cid, config, hand_file, faces, hulls, com)
         finally:

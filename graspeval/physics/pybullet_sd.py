@@ -12,6 +12,7 @@ import numpy as np
 
 from graspeval.physics.config import (
     ERR_MESH,
+    EngineUnavailableError,
     MeshRejectedError,
     SimConfig,
     SimResult,
@@ -73,7 +74,7 @@ class PybulletSession:
         self._p = pybullet
         self._cid = pybullet.connect(pybullet.DIRECT)
         if self._cid < 0:
-            raise RuntimeError("pybullet.connect(DIRECT) failed")
+            raise EngineUnavailableError("pybullet.connect(DIRECT) failed")
         self._tmp = tempfile.TemporaryDirectory(prefix="graspeval-pybullet-")
         self._centred: dict[Hashable, tuple[list[tuple[np.ndarray, np.ndarray]], np.ndarray]] = {}
 

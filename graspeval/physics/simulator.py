@@ -10,12 +10,14 @@ from typing import Any
 
 import numpy as np
 
-from graspeval.physics.config import SimConfig
+from graspeval.geometry.decompose import DecompositionError
+from graspeval.physics.config import SimConfig, SimulationError
 from graspeval.physics.jitter import JITTER_MAX_OFFSET_M, jitter_offsets, sample_jitter, translate_scene
 from graspeval.physics.mujoco_config import MUJOCO_CALIBRATION
 
 __all__ = [
     "ENGINES",
+    "SIMULATION_ERRORS",
     "PROTOCOLS",
     "SCREENING_NOTE",
     "SDSimulator",
@@ -24,6 +26,9 @@ __all__ = [
 ]
 
 ENGINES = ("pybullet", "mujoco")
+# A sample's simulation trouble, recorded in its sim_error; any other exception is a bug and surfaces as one
+# (the runner marks the sample an internal error and logs the traceback), as dm_control catches only its own.
+SIMULATION_ERRORS = (SimulationError, DecompositionError)
 PROTOCOLS = ("obman", "obman-vhacd", "obman-exact")
 STABLE_THRESHOLD_CM = 2.0  # PROTOCOLS.md: stable when SD < 2 cm
 SCREENING_NOTE = ("screening mode (--hand-geometry convex): the hand is one convex hull per hand part, not the "
@@ -86,8 +91,9 @@ class SDSimulator:
 
     sd_cm: pybullet with ``config.hand_geometry`` (the ``obman`` protocol when "concave").
     sd_convex_hand_cm, sd_mujoco_cm: the cross-check (``"mujoco" in engines``): pybullet and MuJoCo on
-    the same convex hand parts. Failures never raise: each engine's typed error is returned in
-    ``sim_error`` ("engine: ErrorType: reason"); with ``failure_value_m`` a failed sd_cm is replaced by
+    the same convex hand parts. A simulation failure (``SIMULATION_ERRORS``) never raises: each engine's
+    typed error is returned in ``sim_error`` ("engine: ErrorType: reason"); any other exception is a bug
+    and propagates; with ``failure_value_m`` a failed sd_cm is replaced by
     that value (GraspTTA's 0.10 m) and the error is still returned, so the report counts it.
     With ``jitter`` K > 0 the pybullet run is repeated K times with the whole scene translated by
     sub-millimetre offsets from ``seed`` (``graspeval.physics.jitter``): sd_jitter_cm (K values),
@@ -168,7 +174,7 @@ class SDSimulator:
         for k, offset in enumerate(jitter_offsets(self.jitter, self.seed, self.jitter_max_offset_m)):
             try:
                 values.append(100.0 * run(*translate_scene(hand_verts, object_pose, offset)).sd_m)
-            except Exception as err:  # a failed re-run is recorded and left out of the spread
+            except SIMULATION_ERRORS as err:  # a failed re-run is recorded and left out of the spread
                 errors.append(_reason(f"pybullet jitter {k + 1}", err))
                 values.append(None)
         return sample_jitter(sd_cm, values, self.stable_threshold_cm)
@@ -209,7 +215,7 @@ class SDSimulator:
         for name, engine, run in runs:
             try:
                 out[name] = 100.0 * run().sd_m
-            except Exception as err:  # every failure is recorded per sample with its reason
+            except SIMULATION_ERRORS as err:  # every simulation failure is recorded per sample with its reason
                 errors.append(_reason(engine, err))
         if self.jitter and out["sd_cm"] is not None:
             out |= self._jitter(out["sd_cm"], protocol_run, hand_verts, object_pose, errors)
