@@ -165,8 +165,7 @@ def main(argv=None) -> None:
            "meaningful when both are below the number of cores.\n")
     print(md)
     if args.write:
-        sys.path.insert(0, str(ROOT / "tests" / "benchmarks"))
-        from _report import machine_description, write_section
+        from graspeval.report.benchmark_section import machine_description, write_section
 
         write_section(SECTION, f"Machine: {machine_description()}.\n\n{md}")
 

@@ -23,15 +23,12 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "scripts"))
-sys.path.insert(0, str(ROOT / "tests" / "benchmarks"))
 
 # MuJoCo's own contact defaults with the pyramidal cone: the cross-check's parameters before this calibration
 PREVIOUS = dict(cone="pyramidal", impratio=1.0, margin_m=0.0, solref=(0.02, 1.0), solimp=(0.9, 0.95, 0.001),
@@ -408,7 +405,7 @@ def _concat(name: str, parts: list[SampleSet]) -> SampleSet:
 
 def load_sets(args) -> tuple[dict[str, SampleSet], Path]:
     """calibration (the union over --calib-seed), held-out and demo sets; the first calibration file."""
-    from sd_convex_study import write_grasp_file
+    from _common import write_grasp_file
 
     groups: dict[str, list[SampleSet]] = {"calibration": [], "held-out": []}
     first = None
@@ -453,8 +450,8 @@ def main(argv=None) -> None:
     parser.add_argument("--hand-parts", default="", help="e.g. 48,128: geometry study with that many surface "
                         "clusters as the convex hand (first calibration seed, pybullet)")
     args = parser.parse_args(argv)
-    from _report import machine_description, write_section
-    from sd_convex_study import OBJECTS
+    from graspeval.report.benchmark_section import machine_description, write_section
+    from _common import OBJECTS
 
     from graspeval.physics.mujoco_config import CALIBRATION_SECTION, MujocoConfig
 

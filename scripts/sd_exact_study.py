@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import time
 from pathlib import Path
 
@@ -116,8 +115,7 @@ def main(argv=None) -> None:
     parser.add_argument("--sets", default="gt,pred_medium,synthetic")
     parser.add_argument("--write", action="store_true", help="write the section of reports/benchmarks.md")
     args = parser.parse_args(argv)
-    sys.path.insert(0, str(ROOT / "scripts"))
-    from sd_convex_study import OBJECTS, write_grasp_file
+    from _common import OBJECTS, write_grasp_file  # scripts/ is sys.path[0] when a script runs
 
     args.out.mkdir(parents=True, exist_ok=True)
     files = {"gt": ROOT / "assets/demo/gt.npz", "pred_medium": ROOT / "assets/demo/pred_medium.npz"}
@@ -157,8 +155,7 @@ def main(argv=None) -> None:
     md = _markdown(results, args, OBJECTS)
     print(md)
     if args.write:
-        sys.path.insert(0, str(ROOT / "tests" / "benchmarks"))
-        from _report import machine_description, write_section
+        from graspeval.report.benchmark_section import machine_description, write_section
 
         write_section(SECTION, f"Machine: {machine_description()}.\n\n{md}")
 

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import time
 from pathlib import Path
 
@@ -56,8 +55,7 @@ def main(argv=None) -> None:
           "of sample i over its K + 1 runs; it is the simulation's own noise, not the data set's sampling interval. "
           "The hand's OBJ holds camera-frame coordinates rounded to micrometres (%f), so a translated scene is also a "
           "slightly different hand.\n")
-    sys.path.insert(0, str(ROOT / "tests" / "benchmarks"))
-    from _report import machine_description, write_section
+    from graspeval.report.benchmark_section import machine_description, write_section
 
     write_section("SD noise under sub-millimetre translation", f"Machine: {machine_description()}.\n\n{md}")
     (args.out / "summary.json").write_text(json.dumps(summaries, indent=2) + "\n")

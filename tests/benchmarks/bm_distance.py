@@ -13,7 +13,7 @@ from graspeval.io import read_hand_set
 from graspeval.metrics.penetration import ObjectGeometry
 from graspeval.paths import ASSETS_DIR
 
-from _report import machine_description, write_section
+from graspeval.report.benchmark_section import machine_description, write_section
 
 CUTOFF_M = 0.005  # what hand_object_metrics asks for (contact distance)
 REPEATS = 3

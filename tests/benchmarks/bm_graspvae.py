@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from _report import machine_description, write_section
+from graspeval.report.benchmark_section import machine_description, write_section
 
 COMMAND = "make bench  (.venv/bin/python -m pytest -q -p no:xdist tests/benchmarks -o python_files='bm_*.py' -s)"
 REPO = Path(__file__).resolve().parents[2]

@@ -13,7 +13,7 @@ from graspeval.geometry.voxel import count_inside, surface_voxel_points
 from graspeval.metrics.penetration import ObjectGeometry, PenetrationConfig, hand_object_metrics, siv_exact
 from graspeval.paths import HANDS_DIR, OBJECTS_DIR
 
-from _report import machine_description, write_section
+from graspeval.report.benchmark_section import machine_description, write_section
 
 N_SAMPLES = 8
 TARGET_DEPTHS_M = (0.002, 0.003, 0.004, 0.005, 0.006, 0.007, 0.008, 0.01)

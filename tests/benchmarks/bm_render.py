@@ -11,7 +11,7 @@ import torch
 from graspeval.paths import HANDS_DIR, OBJECTS_DIR
 from uvmodel.render import interpolate, rasterize
 
-from _report import machine_description, write_section
+from graspeval.report.benchmark_section import machine_description, write_section
 
 SIZE = 256
 FOCAL_PX = 600.0  # hand and bottle at 0.5 m fill about a third of the image, like a cropped sample

@@ -14,7 +14,7 @@ from uvmodel.train.commands import rgb2uv_datasets
 from uvmodel.train.presets import rgb2uv_preset
 from uvmodel.train.rgb2uv_task import RGB2UVTask, LossWeights
 
-from _report import machine_description, write_section
+from graspeval.report.benchmark_section import machine_description, write_section
 
 COMMAND = "make bench  (.venv/bin/python -m pytest -q -p no:xdist tests/benchmarks -o python_files='bm_*.py' -s)"
 # (preset, training batch, inference batch, training steps timed): the paper's batch of 64 at 256 px does not

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from _report import machine_description, write_section
+from graspeval.report.benchmark_section import machine_description, write_section
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "graspeval"))
 from sd_samples import placements, write_placements  # noqa: E402

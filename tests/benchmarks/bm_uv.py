@@ -15,7 +15,7 @@ from uvmodel.render import render_mesh
 from uvmodel.uv import UVMapper, contact_from_map, contact_labels, contact_map, coordinate_map, texture_map
 from uvmodel.uv.contact_speed import contact_terms, grow_region
 
-from _report import machine_description, write_section
+from graspeval.report.benchmark_section import machine_description, write_section
 from _uv_scenes import IMAGE_SIZE, make_scenes
 
 OUT = Path(__file__).resolve().parents[2] / "reports" / "uv"

@@ -1,4 +1,5 @@
-"""Shared writer of reports/benchmarks.md: one marked section per benchmark, replaced in place."""
+"""The writer of reports/benchmarks.md that `make bench` and the study scripts share: one marked section per
+benchmark, replaced in place."""
 
 from __future__ import annotations
 
@@ -8,9 +9,12 @@ import platform
 import re
 from pathlib import Path
 
+from graspeval.files import atomic_write_text
+from graspeval.paths import REPO_ROOT
+
 __all__ = ["REPORT_PATH", "machine_description", "write_section"]
 
-REPORT_PATH = Path(__file__).resolve().parents[2] / "reports" / "benchmarks.md"
+REPORT_PATH = REPO_ROOT / "reports" / "benchmarks.md"  # in a checkout
 _HEADER = "# Benchmarks\n\nWritten by `make bench`; each section is replaced when its benchmark runs again.\n"
 
 
@@ -44,7 +48,4 @@ def write_section(title: str, markdown: str, path: Path = REPORT_PATH) -> None:
         text = pattern.sub(lambda _: block, text)
     else:
         text = text.rstrip("\n") + "\n\n" + block + "\n"
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".md.tmp")
-    tmp.write_text(text)
-    tmp.replace(path)
+    atomic_write_text(path, text)
