@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from graspeval.checks import check_shape
+
 __all__ = ["align_procrustes", "align_scale_translation", "procrustes_transform"]
 
 # Guards the division by a collapsed set's norm. FreiHAND adds 1e-8 to both norms instead, which
@@ -12,10 +14,8 @@ _SCALE_EPS = 1e-12
 
 
 def _check_pair(pred: np.ndarray, gt: np.ndarray, min_points: int = 1) -> tuple[np.ndarray, np.ndarray]:
-    pred = np.asarray(pred, dtype=np.float64)
+    pred = check_shape("pred", pred, ("N", "P", 3))
     gt = np.asarray(gt, dtype=np.float64)
-    if pred.ndim != 3 or pred.shape[2] != 3:
-        raise ValueError(f"pred: expected shape (N, P, 3), got {pred.shape}")
     if gt.shape != pred.shape:
         raise ValueError(f"gt: expected shape {pred.shape} (as pred), got {gt.shape}")
     if pred.shape[1] < min_points:

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from graspeval.checks import check_shape
+
 __all__ = ["boundary_loops", "cap_holes", "triangulate_loop"]
 
 # Relative tolerance (of the squared loop size) below which a 2-D cross product counts as zero.
@@ -11,9 +13,7 @@ _EPS = 1e-12
 
 
 def _check_faces(faces: np.ndarray, key: str = "faces") -> np.ndarray:
-    faces = np.asarray(faces)
-    if faces.ndim != 2 or faces.shape[1] != 3:
-        raise ValueError(f"{key}: expected shape (F, 3), got {faces.shape}")
+    faces = check_shape(key, faces, ("F", 3), dtype=None)
     if faces.size and not np.issubdtype(faces.dtype, np.integer):
         raise ValueError(f"{key}: expected an integer dtype, got {faces.dtype}")
     return faces.astype(np.int64, copy=False)

@@ -7,6 +7,8 @@ from typing import Literal
 
 import numpy as np
 
+from graspeval.checks import check_shape
+
 __all__ = [
     "InsideMethod",
     "INSIDE_METHODS",
@@ -32,10 +34,8 @@ _AMBIGUOUS = 0.25  # approximate winding numbers within this of 1/2 are recomput
 
 
 def _check_mesh(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    vertices = np.asarray(vertices, dtype=np.float64)
+    vertices = check_shape("vertices", vertices, ("V", 3))
     faces = np.asarray(faces)
-    if vertices.ndim != 2 or vertices.shape[1] != 3:
-        raise ValueError(f"vertices: expected shape (V, 3), got {vertices.shape}")
     if faces.ndim != 2 or faces.shape[1] != 3 or not np.issubdtype(faces.dtype, np.integer):
         raise ValueError(f"faces: expected shape (F, 3) of integers, got {faces.shape} {faces.dtype}")
     if faces.size and (faces.min() < 0 or faces.max() >= len(vertices)):
@@ -44,10 +44,7 @@ def _check_mesh(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np
 
 
 def _check_points(points: np.ndarray) -> np.ndarray:
-    points = np.asarray(points, dtype=np.float64)
-    if points.ndim != 2 or points.shape[1] != 3:
-        raise ValueError(f"points: expected shape (M, 3), got {points.shape}")
-    return points
+    return check_shape("points", points, ("M", 3))
 
 
 def _solid_angles(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:

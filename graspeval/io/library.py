@@ -5,6 +5,9 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Callable
 
+from graspeval.assets.hands import KNOWN_HAND_MODELS, load_topology
+from graspeval.assets.objects import ObjectLibrary
+
 __all__ = ["MANO_N_VERTS", "library_validators"]
 
 MANO_N_VERTS = 778
@@ -17,9 +20,6 @@ def library_validators(objects_dir: Path | None = None, mano_dir: Path | None = 
     The hand check raises KeyError naming the known models for an unknown name. MANO's vertex count is
     known without its files, so validating a MANO prediction does not need ``mano_dir``.
     """
-    from graspeval.assets.hands import KNOWN_HAND_MODELS, load_topology
-    from graspeval.assets.objects import ObjectLibrary
-
     library = ObjectLibrary(objects_dir)
 
     def hand_model_verts(name: str) -> int | None:

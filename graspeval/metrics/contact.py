@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 
+from graspeval.checks import check_shape
+
 __all__ = ["contact_iou", "contact_ratio", "contact_vertices", "in_contact"]
 
 
 def _check_distance(distance_m: np.ndarray, inside: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
-    distance_m = np.asarray(distance_m, dtype=np.float64)
-    if distance_m.ndim != 1:
-        raise ValueError(f"distance_m: expected shape (V,), got {distance_m.shape}")
+    distance_m = check_shape("distance_m", distance_m, ("V",))
     if inside is None:
         return distance_m, np.zeros(distance_m.shape, dtype=bool)
     inside = np.asarray(inside)

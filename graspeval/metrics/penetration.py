@@ -7,6 +7,7 @@ from typing import Literal, Mapping
 
 import numpy as np
 
+from graspeval.checks import check_shape
 from graspeval.geometry.distance import build_surface_index, surface_distance
 from graspeval.geometry.inside import LineGrid, build_winding_clusters, contains, line_grid
 from graspeval.geometry.reference_inside import reference_ray_contains, trimesh_ray_contains
@@ -134,9 +135,7 @@ class ObjectGeometry:
 
 
 def _check_hand(hand_verts: np.ndarray, hand_faces: np.ndarray | None = None, name: str = "hand_faces_closed") -> np.ndarray:
-    hand_verts = np.asarray(hand_verts, dtype=np.float64)
-    if hand_verts.ndim != 2 or hand_verts.shape[1] != 3:
-        raise ValueError(f"hand_verts: expected shape (V, 3), got {hand_verts.shape}")
+    hand_verts = check_shape("hand_verts", hand_verts, ("V", 3))
     if hand_faces is not None:
         f = np.asarray(hand_faces)
         if f.ndim != 2 or f.shape[1] != 3 or (f.size and f.max() >= len(hand_verts)):
@@ -147,10 +146,7 @@ def _check_hand(hand_verts: np.ndarray, hand_faces: np.ndarray | None = None, na
 def _check_pose(object_pose: np.ndarray | None) -> np.ndarray:
     if object_pose is None:
         return np.eye(4)
-    pose = np.asarray(object_pose, dtype=np.float64)
-    if pose.shape != (4, 4):
-        raise ValueError(f"object_pose: expected shape (4, 4), got {pose.shape}")
-    return pose
+    return check_shape("object_pose", object_pose, (4, 4))
 
 
 @dataclass(frozen=True, eq=False)

@@ -8,6 +8,7 @@ from typing import Literal
 import numpy as np
 from scipy.spatial import cKDTree
 
+from graspeval.checks import check_shape
 from graspeval.geometry.alignment import align_procrustes, align_scale_translation
 
 __all__ = [
@@ -32,11 +33,7 @@ HO3D_SCALE_JOINTS = (0, 9)
 
 
 def _check_points(name: str, value: np.ndarray, n: int | None = None) -> np.ndarray:
-    value = np.asarray(value, dtype=np.float64)
-    if value.ndim != 3 or value.shape[2] != 3 or (n is not None and value.shape[0] != n):
-        want = f"({n if n is not None else 'N'}, P, 3)"
-        raise ValueError(f"{name}: expected shape {want}, got {value.shape}")
-    return value
+    return check_shape(name, value, ("N" if n is None else n, "P", 3))
 
 
 def align(
@@ -197,10 +194,7 @@ def fscores(
 
 
 def _check_errors(errors: np.ndarray) -> np.ndarray:
-    errors = np.asarray(errors, dtype=np.float64)
-    if errors.ndim != 2:
-        raise ValueError(f"errors: expected shape (N, P), got {errors.shape}")
-    return errors
+    return check_shape("errors", errors, ("N", "P"))
 
 
 def pck_curve(

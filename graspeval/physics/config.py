@@ -8,6 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from graspeval.physics.mujoco_config import MujocoConfig
+from graspeval.physics.objfile import read_back_f
 
 __all__ = [
     "SimConfig",
@@ -221,8 +222,6 @@ def object_body_parts(object_parts: list, com: np.ndarray,
     (``objfile.read_back_f``). The body sits at the camera-frame centre of mass with identity orientation;
     its inertia is ``compound_inertia_diag`` of all these vertices together.
     """
-    from graspeval.physics.objfile import read_back_f
-
     com = np.asarray(com, dtype=np.float64)
     rot = np.asarray(rot, dtype=np.float64)
     return [(read_back_f((np.asarray(p.vertices, dtype=np.float64) - com) @ rot.T), np.asarray(p.faces))

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from graspeval.checks import check_shape
 from graspeval.geometry.decompose import ConvexPart
 
 __all__ = [
@@ -20,10 +21,7 @@ _COPLANAR_TOL = 1e-9  # m: points closer than this to their best-fit plane count
 
 
 def _check_verts(verts: np.ndarray) -> np.ndarray:
-    v = np.asarray(verts, dtype=np.float64)
-    if v.ndim != 2 or v.shape[1] != 3:
-        raise ValueError(f"hand_verts: expected (V, 3) float, got {v.shape}")
-    return v
+    return check_shape("hand_verts", verts, ("V", 3))
 
 
 def labels_from_weights(weights: np.ndarray) -> np.ndarray:

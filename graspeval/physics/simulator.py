@@ -10,10 +10,16 @@ from typing import Any
 
 import numpy as np
 
+from graspeval.assets.hands import load_hand_model
 from graspeval.geometry.decompose import DecompositionError
 from graspeval.physics.config import SimConfig, SimulationError
+from graspeval.physics.hand_parts import hand_convex_parts, labels_from_weights
 from graspeval.physics.jitter import JITTER_MAX_OFFSET_M, jitter_offsets, sample_jitter, translate_scene
 from graspeval.physics.mujoco_config import MUJOCO_CALIBRATION
+from graspeval.physics.mujoco_sd import simulate_mujoco
+from graspeval.physics.obman_exact import OBMAN_EXACT_NOTE, simulate_obman_exact
+from graspeval.physics.pybullet_sd import OBJECT_BODY, PybulletSession
+from graspeval.physics.vhacd import VhacdConfig, vhacd_parts
 
 __all__ = [
     "ENGINES",
@@ -54,8 +60,6 @@ _PARTS: dict[tuple[str, int], tuple[Any, list, np.ndarray]] = {}
 
 
 def _session(config: SimConfig):
-    from graspeval.physics.pybullet_sd import PybulletSession
-
     if config not in _SESSIONS:
         _SESSIONS[config] = PybulletSession(config)
     return _SESSIONS[config]
@@ -70,8 +74,6 @@ def _object_parts(model: Any, protocol: str, cache_dir: str | None) -> tuple[lis
     key = (protocol, id(model))
     if key not in _PARTS:
         if protocol == "obman-vhacd":
-            from graspeval.physics.vhacd import vhacd_parts
-
             parts = vhacd_parts(model.vertices, model.faces, cache_dir=None if cache_dir is None else Path(cache_dir))
         else:
             parts = model.convex_parts(None if cache_dir is None else Path(cache_dir))
@@ -146,15 +148,10 @@ class SDSimulator:
             doc["mujoco_calibration"] = MUJOCO_CALIBRATION.where
         doc["mode"] = SCREENING_NOTE if self.screening else "protocol"
         if self.protocol_name == "obman-exact":
-            from graspeval.physics.obman_exact import OBMAN_EXACT_NOTE
-            from graspeval.physics.vhacd import VhacdConfig
-
             doc["note"] = OBMAN_EXACT_NOTE
             doc["obman_exact"] = {"vhacd": VhacdConfig().to_dict(),
                                   "cross_check_parts": "the default mode's committed coacd parts"}
         else:
-            from graspeval.physics.pybullet_sd import OBJECT_BODY
-
             doc["note"] = SD_PROTOCOL_NOTES[self.protocol_name].format(body=OBJECT_BODY)
         if self.jitter:  # only then, so that runs without jitter keep their protocol record
             doc["jitter"] = {"k": self.jitter, "max_offset_m": self.jitter_max_offset_m, "seed": self.seed,
@@ -182,9 +179,6 @@ class SDSimulator:
     def __call__(self, hand_verts: np.ndarray, hand_faces: np.ndarray, model: Any,
                  object_pose: np.ndarray) -> dict[str, Any]:
         """SD of one sample. hand_verts: (V, 3) metres, camera frame; model: ObjectModel; object_pose: (4, 4)."""
-        from graspeval.physics.hand_parts import hand_convex_parts
-        from graspeval.physics.mujoco_sd import simulate_mujoco
-
         parts, com = _object_parts(model, self.protocol_name, self.cache_dir)
         labels = self._labels(len(hand_verts))
         key = (self.protocol_name, model.object_id, id(model))
@@ -196,8 +190,6 @@ class SDSimulator:
 
         def protocol_run(hv: np.ndarray, pose: np.ndarray):
             if self.protocol_name == "obman-exact":
-                from graspeval.physics.obman_exact import simulate_obman_exact
-
                 return simulate_obman_exact(hv, hand_faces, model.vertices, model.faces, pose, self.config)
             return _session(self.config).simulate(hv, hand_faces, parts, pose, object_key=key, object_com=com,
                                                   hand_labels=labels)
@@ -231,9 +223,6 @@ def hand_labels_for(hand_model: str, mano_dir: str | Path | None = None) -> np.n
     """(V,) int64 hand part per vertex by dominant skinning weight; None for a ``custom`` hand."""
     if hand_model == "custom":
         return None
-    from graspeval.assets.hands import load_hand_model
-    from graspeval.physics.hand_parts import labels_from_weights
-
     return labels_from_weights(load_hand_model(hand_model, mano_dir).weights)
 
 

@@ -15,16 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
-from graspeval.geometry.decompose import (
-    ConvexPart,
-    DecompositionError,
-    _check_mesh,
-    _clean_hull,
-    as_stored,
-    load_parts,
-    mesh_hash,
-    save_parts,
-)
+from graspeval.assets.objects import default_cache_dir
+from graspeval.geometry.decompose import (ConvexPart, DecompositionError, _check_mesh, _clean_hull, as_stored,
+                                          load_parts, mesh_hash, save_parts)
 
 __all__ = ["VhacdConfig", "pybullet_version", "run_vhacd_file", "vhacd_cache_path", "vhacd_decompose", "vhacd_parts"]
 
@@ -140,8 +133,6 @@ def vhacd_parts(vertices: np.ndarray, faces: np.ndarray, config: VhacdConfig = V
     atomically; a corrupt or mismatching one is recomputed. Fresh parts are returned as stored.
     """
     if cache_dir is None:
-        from graspeval.assets.objects import default_cache_dir
-
         cache_dir = default_cache_dir()
     digest = mesh_hash(vertices, faces)
     path = Path(cache_dir) / f"vhacd-{_key(digest, config)[:40]}.npz"

@@ -3,13 +3,15 @@
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 from typing import Any, Mapping
 
+from graspeval.files import atomic_write_text
 from graspeval.report.compare import ZERO_TOL
+from graspeval.report.html import write_html
 from graspeval.report.jitter_section import compare_jitter_blocks
-from graspeval.report.markdown import Block, Bullets, Figure, Heading, Paragraph, Table, fmt_value
+from graspeval.report.markdown import Block, Bullets, Figure, Heading, Paragraph, Table, fmt_value, write_markdown
+from graspeval.report.plots import pareto_png
 from graspeval.report.rundir import METRIC_BY_KEY, METRICS
 
 __all__ = ["build_compare_report", "pareto_axes", "write_compare"]
@@ -100,8 +102,6 @@ def pareto_axes(result: Mapping[str, Any]) -> tuple[str, bool]:
 
 
 def _pareto_block(result: Mapping[str, Any]) -> list[Block]:
-    from graspeval.report.plots import pareto_png
-
     key, higher = pareto_axes(result)
     spec = METRIC_BY_KEY[key]
     runs = result["runs"]
@@ -122,16 +122,11 @@ def build_compare_report(result: Mapping[str, Any]) -> list[Block]:
 
 def write_compare(result: Mapping[str, Any], out_dir: str | Path) -> tuple[Path, Path, Path]:
     """Write compare.md (PNG in compare_files/), compare.html and compare.json into ``out_dir``."""
-    from graspeval.report.html import write_html
-    from graspeval.report.markdown import write_markdown
-
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     blocks = build_compare_report(result)
     md = write_markdown(blocks, out_dir / "compare.md")
     html = write_html(blocks, out_dir / "compare.html", "graspeval compare")
     path = out_dir / "compare.json"
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")
-    os.replace(tmp, path)
+    atomic_write_text(path, json.dumps(result, indent=2) + "\n")
     return md, html, path

@@ -9,6 +9,8 @@ from typing import Any, Mapping
 
 from graspeval.physics.mujoco_config import MUJOCO_CALIBRATION, MujocoCalibration
 from graspeval.report.markdown import Block, Callout, Figure, Gallery, Heading, Paragraph, Table, fmt_value
+from graspeval.report.pictures import sample_pictures
+from graspeval.report.plots import SD_PLOT_FLOOR_CM, sd_agreement_png
 from graspeval.report.rundir import RunData
 
 __all__ = [
@@ -223,8 +225,6 @@ def _ids_lines(doc: Mapping[str, Any], screening: bool, limit: int = 40) -> list
 
 
 def _scatter(run: RunData, threshold: float, screening: bool) -> list[Block]:
-    from graspeval.report.plots import SD_PLOT_FLOOR_CM, sd_agreement_png
-
     labels = _labels(screening)
     shown = ("sd_mujoco_cm",) if screening else ("sd_mujoco_cm", "sd_convex_hand_cm")
     ref = run.values("sd_cm")
@@ -241,8 +241,6 @@ def _scatter(run: RunData, threshold: float, screening: bool) -> list[Block]:
 
 
 def _pictures(run: RunData, k: int, screening: bool) -> list[Block]:
-    from graspeval.report.pictures import sample_pictures
-
     picked = disagreeing_samples(run, k)
     total = len((run.metrics.get("sd_crosscheck") or {}).get("disagreeing_ids") or [])
     labels = _labels(screening)

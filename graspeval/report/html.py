@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import base64
-import os
 from html import escape
 from pathlib import Path
 from typing import Sequence
 
+from graspeval.files import atomic_write_text
 from graspeval.report.markdown import Block, Bullets, Callout, Figure, Gallery, Heading, Paragraph, Table
 
 __all__ = ["render_html", "write_html"]
@@ -92,7 +92,5 @@ def render_html(blocks: Sequence[Block], title: str) -> str:
 def write_html(blocks: Sequence[Block], path: str | Path, title: str) -> Path:
     """Write the page atomically; returns ``path``."""
     path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(render_html(blocks, title), encoding="utf-8")
-    os.replace(tmp, path)
+    atomic_write_text(path, render_html(blocks, title))
     return path

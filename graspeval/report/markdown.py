@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Sequence, Union
+
+from graspeval.files import atomic_write_text
 
 __all__ = [
     "Block",
@@ -158,7 +159,5 @@ def write_markdown(blocks: Sequence[Block], path: str | Path) -> Path:
             old.unlink()
     for f in figs:
         (image_dir / f"{f.name}.png").write_bytes(f.png)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(render_markdown(blocks, image_dir.name), encoding="utf-8")
-    os.replace(tmp, path)
+    atomic_write_text(path, render_markdown(blocks, image_dir.name))
     return path

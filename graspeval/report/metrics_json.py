@@ -5,12 +5,18 @@ from __future__ import annotations
 import csv
 import io
 import json
-import os
 import platform
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 import numpy as np
+
+from graspeval import __version__
+from graspeval.files import atomic_write_text
+from graspeval.metrics.penetration import MODE_NOTES, PD_CONFIRM_TOL_M
+from graspeval.metrics.pose import auc_pck
+from graspeval.physics.crosscheck import crosscheck_summary
+from graspeval.physics.jitter import run_jitter_summary
 
 __all__ = [
     "METRICS_SCHEMA",
@@ -65,8 +71,6 @@ def _mean(values: np.ndarray, factor: float = 1.0) -> float | None:
 
 
 def _auc(results: Sequence[Mapping[str, Any]], key: str = "pa_joint_errors_m") -> float | None:
-    from graspeval.metrics.pose import auc_pck
-
     errors = [r[key] for r in results if r.get(key) is not None]
     if not errors:
         return None
@@ -142,8 +146,6 @@ def penetration_modes(ok: Sequence[Mapping[str, Any]], protocol: Mapping[str, An
         exact test does not confirm and those whose PD it does not confirm (count and ids), and the
         mean PD by the exact test. SIV measured: the mean solid SIV of the same samples.
     """
-    from graspeval.metrics.penetration import MODE_NOTES, PD_CONFIRM_TOL_M
-
     pd_mode, siv_mode = protocol.get("pd_mode", "default"), protocol.get("siv_mode", "solid")
     out: dict[str, Any] = {"pd": {"mode": pd_mode, **MODE_NOTES.get(f"pd:{pd_mode}", {}), "measured": None},
                            "siv": {"mode": siv_mode, **MODE_NOTES.get(f"siv:{siv_mode}", {}), "measured": None}}
@@ -174,11 +176,9 @@ NUMERIC_PACKAGES = ("scipy", "pybullet", "mujoco", "coacd", "manifold3d")
 def _versions() -> dict[str, str]:
     from importlib.metadata import PackageNotFoundError, version
 
-    import trimesh
+    import trimesh  # heavy: only when a run's metrics are written
 
-    import graspeval
-
-    out = {"graspeval": graspeval.__version__, "numpy": np.__version__, "trimesh": trimesh.__version__,
+    out = {"graspeval": __version__, "numpy": np.__version__, "trimesh": trimesh.__version__,
            "python": platform.python_version()}
     for name in NUMERIC_PACKAGES:
         try:
@@ -187,12 +187,6 @@ def _versions() -> dict[str, str]:
             out[name] = "not installed"
     out["machine"] = platform.machine()
     return out
-
-
-def _atomic_write(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text, encoding="utf-8")
-    os.replace(tmp, path)
 
 
 def write_metrics(out_dir: str | Path, results: Sequence[Any], object_ids: Mapping[str, str],
@@ -205,9 +199,6 @@ def write_metrics(out_dir: str | Path, results: Sequence[Any], object_ids: Mappi
         protocol: every parameter of the run.
         invalid: [{"sample_id", "reasons"}] for samples skipped before evaluation.
     """
-    from graspeval.physics.crosscheck import crosscheck_summary
-    from graspeval.physics.jitter import run_jitter_summary
-
     out_dir = Path(out_dir)
     ok = [r.metrics for r in results if r.status == "ok"]
     simulation = protocol.get("simulation") or {}
@@ -236,6 +227,6 @@ def write_metrics(out_dir: str | Path, results: Sequence[Any], object_ids: Mappi
     writer = csv.DictWriter(buf, fieldnames=list(SAMPLE_COLUMNS), lineterminator="\n")
     writer.writeheader()
     writer.writerows(per_sample_rows(results, object_ids))
-    _atomic_write(out_dir / "per_sample.csv", buf.getvalue())
-    _atomic_write(out_dir / "metrics.json", json.dumps(doc, indent=2) + "\n")
+    atomic_write_text(out_dir / "per_sample.csv", buf.getvalue())
+    atomic_write_text(out_dir / "metrics.json", json.dumps(doc, indent=2) + "\n")
     return doc

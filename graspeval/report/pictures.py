@@ -9,6 +9,10 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from graspeval.assets.hands import load_topology
+from graspeval.assets.objects import ObjectLibrary
+from graspeval.io import read_hand_set
+from graspeval.metrics.penetration import ObjectGeometry
 from graspeval.report.render import MeshLayer, fit_camera, render_xray
 from graspeval.report.rundir import RunData, check_source
 
@@ -134,9 +138,6 @@ def sample_picture(hand_verts: np.ndarray, hand_faces: np.ndarray, model: Any, o
 
 def _load_inputs(run: RunData):
     """(HandSet, hand faces, object library) of the run's predictions, or raise ValueError with why not."""
-    from graspeval.assets.objects import ObjectLibrary
-    from graspeval.io import read_hand_set
-
     if run.sources is None:
         raise ValueError(f"{run.path} has no sources.json (made before reports recorded their inputs)")
     path, why = check_source(run.sources.get("pred"))
@@ -146,8 +147,6 @@ def _load_inputs(run: RunData):
     if hs.hand_faces is not None:
         faces = hs.hand_faces
     else:
-        from graspeval.assets.hands import load_topology
-
         faces = load_topology(hs.hand_model, run.sources.get("mano_dir")).faces
     objects_dir = run.sources.get("objects_dir")
     return hs, faces, ObjectLibrary(None if objects_dir is None else Path(objects_dir))
@@ -155,8 +154,6 @@ def _load_inputs(run: RunData):
 
 def _draw(hs: Any, faces: np.ndarray, library: Any, geoms: dict[str, Any], i: int, object_id: str,
           size: int) -> bytes:
-    from graspeval.metrics.penetration import ObjectGeometry
-
     model = library.get(object_id)
     if object_id not in geoms:
         geoms[object_id] = ObjectGeometry(model.vertices, model.faces)

@@ -8,10 +8,15 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from graspeval.assets.objects import ObjectLibrary
 from graspeval.report.crosscheck_section import (BENCHMARKS_PATH, calibrated_agreement, crosscheck_blocks, is_screening,
                                                  screening_note)
+from graspeval.report.html import write_html
 from graspeval.report.jitter_section import jitter_blocks
-from graspeval.report.markdown import Block, Bullets, Figure, Gallery, Heading, Paragraph, Table, fmt_value
+from graspeval.report.markdown import (Block, Bullets, Figure, Gallery, Heading, Paragraph, Table, fmt_value,
+                                       write_markdown)
+from graspeval.report.pictures import worst_sample_pictures
+from graspeval.report.plots import histogram_png, scatter_png
 from graspeval.report.presets import PRESETS, resolve_preset
 from graspeval.report.rundir import METRIC_BY_KEY, METRICS, RunData, load_run
 
@@ -153,8 +158,6 @@ def _protocol(run: RunData) -> list[Block]:
 
 
 def _proxies(run: RunData, object_ids: list[str]) -> dict[str, str]:
-    from graspeval.assets.objects import ObjectLibrary
-
     objects_dir = (run.sources or {}).get("objects_dir")
     try:
         library = ObjectLibrary(None if objects_dir is None else Path(objects_dir))
@@ -193,8 +196,6 @@ def _per_object(run: RunData) -> list[Block]:
 
 
 def _distributions(run: RunData) -> list[Block]:
-    from graspeval.report.plots import histogram_png, scatter_png
-
     figs = []
     for key, label in (("pd_mm", "PD (mm), per-sample maximum depth"), ("siv_cm3", "SIV (cm^3)"),
                        ("sd_cm", "SD (cm), pybullet")):
@@ -224,8 +225,6 @@ def _distributions(run: RunData) -> list[Block]:
 
 
 def _worst(run: RunData, k: int) -> list[Block]:
-    from graspeval.report.pictures import worst_sample_pictures
-
     kind = (run.metrics.get("protocol") or {}).get("evaluation", "full")
     if kind != "full":
         return [Heading("Worst samples"), Paragraph(f"No pictures: a {kind} evaluation has no penetration or "
@@ -268,9 +267,6 @@ def build_run_report(run: RunData, k_worst: int = 8, benchmarks_path: str | Path
 
 def write_report(run_dir: str | Path, k_worst: int = 8) -> tuple[Path, Path]:
     """Write ``report.md`` (PNGs in ``report_files/``) and self-contained ``report.html`` into the run folder."""
-    from graspeval.report.html import write_html
-    from graspeval.report.markdown import write_markdown
-
     run = load_run(run_dir)
     blocks = build_run_report(run, k_worst)
     md = write_markdown(blocks, run.path / "report.md")

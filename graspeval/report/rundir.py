@@ -4,12 +4,11 @@ from __future__ import annotations
 
 import csv
 import json
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
 
-from graspeval.files import sha256_file
+from graspeval.files import atomic_write_text, sha256_file
 
 __all__ = [
     "METRICS",
@@ -159,9 +158,7 @@ def write_sources(out_dir: str | Path, pred: str | Path, gt: str | Path | None =
            "objects_dir": None if objects_dir is None else str(Path(objects_dir).resolve()),
            "mano_dir": None if mano_dir is None else str(Path(mano_dir).resolve())}
     out = Path(out_dir) / SOURCES_NAME
-    tmp = out.with_name(f".{out.name}.tmp")
-    tmp.write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
-    os.replace(tmp, out)
+    atomic_write_text(out, json.dumps(doc, indent=2) + "\n")
     return doc
 
 

@@ -9,6 +9,7 @@ from typing import Iterable, Iterator, Sequence
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
+from graspeval.runner.dask_runner import dask_results
 from graspeval.runner.jobs import JobResult, SampleJob, WorkerSpec, run_job
 from graspeval.runner.pool import Task, run_tasks
 from graspeval.runner.store import ResultStore
@@ -69,8 +70,6 @@ def isolated_results(jobs: Sequence[SampleJob], spec: WorkerSpec, workers: int) 
 def _results(jobs: Sequence[SampleJob], spec: WorkerSpec, workers: int, isolated: bool,
              scheduler: str | None) -> Iterator[JobResult]:
     if scheduler is not None:
-        from graspeval.runner.dask_runner import dask_results  # distributed is heavy: only for --scheduler
-
         yield from dask_results(jobs, spec, scheduler)
     elif workers == 1 and not isolated:
         for job in jobs:

@@ -9,7 +9,11 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
-from graspeval.metrics.penetration import ObjectGeometry, PenetrationConfig
+from graspeval.assets.objects import ObjectLibrary
+from graspeval.geometry.distance import surface_distance
+from graspeval.metrics.contact import contact_iou, contact_vertices
+from graspeval.metrics.penetration import ObjectGeometry, PenetrationConfig, hand_object_metrics, siv_exact
+from graspeval.metrics.pose import fscores, mpvpe, point_errors
 from graspeval.physics.simulator import SIMULATION_ERRORS
 
 __all__ = [
@@ -95,8 +99,6 @@ _LIBRARIES: dict[str | None, Any] = {}
 
 def _object(objects_dir: Path | None, object_id: str) -> tuple[Any, ObjectGeometry]:
     """The object model and its geometry, built once per object per process."""
-    from graspeval.assets.objects import ObjectLibrary
-
     key = (None if objects_dir is None else str(objects_dir), object_id)
     if key not in _OBJECTS:
         if key[0] not in _LIBRARIES:
@@ -113,9 +115,6 @@ def _to_model_frame(verts: np.ndarray, pose: np.ndarray) -> np.ndarray:
 
 def _gt_contact(job: SampleJob, geom: ObjectGeometry, config: PenetrationConfig) -> np.ndarray:
     """GT per-vertex contact: the file's, else from the GT hand's distances to the object at its GT pose."""
-    from graspeval.geometry.distance import surface_distance
-    from graspeval.metrics.contact import contact_vertices
-
     if job.gt_contact is not None:
         return np.asarray(job.gt_contact, dtype=bool)
     verts = _to_model_frame(job.gt_verts, job.gt_object_pose)
@@ -133,8 +132,6 @@ GEOMETRY_KEYS = ("pd_m", "siv_m3", "in_contact", "min_distance_m", "n_inside", "
 
 def _vertex_accuracy(job: SampleJob) -> dict[str, Any]:
     """MPVPE (absolute, Procrustes) and F-scores, Procrustes-aligned (FreiHAND's headline) and unaligned."""
-    from graspeval.metrics.pose import fscores, mpvpe
-
     pv, gv = job.hand_verts[None].astype(np.float64), job.gt_verts[None].astype(np.float64)
     out: dict[str, Any] = {"mpvpe_m": float(mpvpe(pv, gv)[0]), "pa_mpvpe_m": float(mpvpe(pv, gv, "procrustes")[0])}
     for suffix, alignment in (("", "procrustes"), ("_unaligned", "none")):
@@ -145,8 +142,6 @@ def _vertex_accuracy(job: SampleJob) -> dict[str, Any]:
 
 def _joint_accuracy(job: SampleJob) -> dict[str, Any]:
     """MPJPE absolute, root-relative, Procrustes and HO3D's scale-translation, with per-joint errors (PCK AUCs)."""
-    from graspeval.metrics.pose import point_errors
-
     pj, gj = job.hand_joints[None].astype(np.float64), job.gt_joints[None].astype(np.float64)
     out: dict[str, Any] = {}
     for name, alignment in (("", "none"), ("rr_", "root"), ("pa_", "procrustes"), ("st_", "scale_translation")):
@@ -158,8 +153,6 @@ def _joint_accuracy(job: SampleJob) -> dict[str, Any]:
 
 def _accuracy(job: SampleJob) -> dict[str, Any]:
     """Every accuracy metric the sample's arrays allow; None for the others (no vertices or no joints)."""
-    from graspeval.metrics.pose import mpvpe
-
     has_verts = job.hand_verts is not None and job.gt_verts is not None
     has_joints = job.hand_joints is not None and job.gt_joints is not None
     out: dict[str, Any] = dict.fromkeys(VERTEX_ACCURACY_KEYS + JOINT_ACCURACY_KEYS)
@@ -193,9 +186,6 @@ def _simulate(spec: WorkerSpec, job: SampleJob, model: Any) -> dict[str, Any]:
 
 
 def _metrics(spec: WorkerSpec, job: SampleJob) -> dict[str, Any]:
-    from graspeval.metrics.contact import contact_iou
-    from graspeval.metrics.penetration import hand_object_metrics
-
     if job.object_id is None or job.hand_verts is None:  # hand-only or joints-only: accuracy alone
         return dict.fromkeys(GEOMETRY_KEYS + SIM_FIELDS) | (_accuracy(job) if _has_gt(job) else {})
     model, geom = _object(spec.objects_dir, job.object_id)
@@ -222,8 +212,6 @@ def _has_gt(job: SampleJob) -> bool:
 
 def _siv_exact(spec: WorkerSpec, job: SampleJob, model: Any) -> float | None:
     """Exact hand-object intersection volume (m^3), or None when the object mesh is not watertight."""
-    from graspeval.metrics.penetration import siv_exact
-
     if not model.watertight:
         return None
     hand = _to_model_frame(job.hand_verts, job.object_pose)

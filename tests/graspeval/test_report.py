@@ -17,6 +17,7 @@ from graspeval.assets.hands import load_hand_model
 from graspeval.cli import app
 from graspeval.evaluate import EvaluateConfig, evaluate
 from graspeval.io import write_hand_set
+from graspeval.physics.config import LaunchedAwayError
 from graspeval.report.markdown import Figure, Heading, Table, render_markdown
 from graspeval.report.pictures import worst_samples
 from graspeval.report.rundir import load_run
@@ -36,7 +37,7 @@ class FakeSimulator:
         local = (hand_verts - pose[:3, 3]) @ pose[:3, :3]
         gap_mm = (local[:, 0].min() - FACE_X) * 1000
         if gap_mm > 5:
-            raise RuntimeError("object flew off")
+            raise LaunchedAwayError("object flew off")  # a hook reports a simulation failure by a typed error
         return {"sd_cm": float(abs(gap_mm) + 1.0)}
 
 

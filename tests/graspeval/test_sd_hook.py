@@ -9,6 +9,7 @@ import numpy as np
 import graspeval.physics.hand_parts as hand_parts_module
 import graspeval.physics.mujoco_sd as mujoco_sd
 import graspeval.physics.pybullet_sd as pybullet_sd
+import graspeval.physics.simulator as simulator_module
 from graspeval.assets.hands import load_topology
 from graspeval.assets.objects import ObjectLibrary
 from graspeval.io.schema import read_hand_set
@@ -42,7 +43,7 @@ def test_hook_shares_the_convex_hand_and_equals_each_engine_alone(monkeypatch):
                     "sd_mujoco_cm": simulate_mujoco(verts, faces, parts, pose, convex, object_com=com,
                                                     hand_labels=sim.hand_labels).sd_m}
         with monkeypatch.context() as m:
-            for module in (hand_parts_module, pybullet_sd, mujoco_sd):
+            for module in (hand_parts_module, pybullet_sd, mujoco_sd, simulator_module):
                 m.setattr(module, "hand_convex_parts", counting)
             calls.clear()
             got = sim(verts, faces, model, pose)

@@ -10,6 +10,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from graspeval.assets.hand_model import MANO_TO_FREIHAND
+from graspeval.assets.skinning import axis_angle_to_rotmat
 
 __all__ = [
     "DatasetError",
@@ -118,8 +119,6 @@ def opengl_to_opencv_points(points: np.ndarray) -> np.ndarray:
 
 def rodrigues(axis_angle: np.ndarray) -> np.ndarray:
     """(3,) or (3, 1) axis-angle (radians, OpenCV's Rodrigues vector) -> (3, 3) rotation matrix."""
-    from graspeval.assets.skinning import axis_angle_to_rotmat
-
     return axis_angle_to_rotmat(np.asarray(axis_angle, dtype=np.float64).reshape(3))
 
 

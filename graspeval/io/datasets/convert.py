@@ -3,13 +3,20 @@
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
 
+from graspeval import __version__
+from graspeval.assets.hands import load_topology
+from graspeval.files import atomic_write_text, sha256_file
 from graspeval.io.datasets.common import DatasetError, DatasetSplit
+from graspeval.io.datasets.dexycb import models_dir, read_dexycb, read_hpe_results, write_hpe_results
+from graspeval.io.datasets.freihand import (freihand_index, read_freihand, read_freihand_submission,
+                                            write_freihand_submission)
+from graspeval.io.datasets.ho3d import read_ho3d, read_ho3d_submission, read_split_order, write_ho3d_submission
+from graspeval.io.schema import file_kind, read_hand_set, write_hand_set
 
 __all__ = ["DATASETS", "EXPORT_FORMATS", "SUBMISSION_FORMATS", "export_submission", "import_dataset",
            "import_submission", "objects_folder", "provenance_path", "read_dataset"]
@@ -34,17 +41,11 @@ def read_dataset(name: str, root: str | Path, split: str, mano_dir: str | Path |
     if side is not None and name != "dexycb":
         raise DatasetError(f"--side: only DexYCB mixes right and left hands; {name} has right hands only")
     if name == "freihand":
-        from graspeval.io.datasets.freihand import read_freihand
-
         return read_freihand(root, split)
     if name == "ho3d":
-        from graspeval.io.datasets.ho3d import read_ho3d
-
         if split == "evaluation":
             raise DatasetError(ERR_HO3D_EVALUATION.format(root=root))
         return read_ho3d(root, split, mano_dir)
-    from graspeval.io.datasets.dexycb import read_dexycb
-
     return read_dexycb(root, split, mano_dir, side)
 
 
@@ -54,8 +55,6 @@ def objects_folder(name: str, root: Path, objects_dir: Path | None, object_ids: 
     if object_ids is None:
         return None
     if name == "dexycb" and objects_dir is None:
-        from graspeval.io.datasets.dexycb import models_dir
-
         objects_dir = models_dir(root)
     if objects_dir is None:
         return None
@@ -74,12 +73,8 @@ def provenance_path(out: str | Path) -> Path:
 
 
 def _write_provenance(out: Path, doc: dict[str, Any]) -> None:
-    import graspeval
-
-    path = provenance_path(out)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps({"schema": PROVENANCE_SCHEMA, "graspeval": graspeval.__version__, **doc}, indent=2) + "\n")
-    os.replace(tmp, path)
+    atomic_write_text(provenance_path(out), json.dumps({"schema": PROVENANCE_SCHEMA, "graspeval": __version__, **doc},
+                                                      indent=2) + "\n")
 
 
 def import_dataset(name: str, root: str | Path, split: str, out: str | Path, *, mano_dir: str | Path | None = None,
@@ -90,9 +85,6 @@ def import_dataset(name: str, root: str | Path, split: str, out: str | Path, *, 
     Returns:
         the provenance document: dataset, split, counts, kind, skipped frames, the evaluate command.
     """
-    from graspeval.files import sha256_file
-    from graspeval.io.schema import file_kind, write_hand_set
-
     root, out = Path(root), Path(out)
     data = read_dataset(name, root, split, mano_dir, side)
     objects = objects_folder(name, root, None if objects_dir is None else Path(objects_dir), data.object_id)
@@ -119,8 +111,6 @@ def import_dataset(name: str, root: str | Path, split: str, out: str | Path, *, 
 def _gt_rows(fmt: str, gt: Any, n_entries: int, path: Path) -> np.ndarray:
     """Row of the submission for every ground-truth sample, in the ground truth's order."""
     if fmt == "freihand-pred":
-        from graspeval.io.datasets.freihand import freihand_index
-
         try:
             rows = np.array([freihand_index(s) for s in gt.sample_id])
         except ValueError as err:
@@ -143,8 +133,6 @@ def import_submission(fmt: str, path: str | Path, gt_path: str | Path, out: str 
     only, so the predicted hand is judged against the true object. ``root``: DexYCB only, its folder
     (the results' image ids count the split's frames).
     """
-    from graspeval.io.schema import read_hand_set, write_hand_set
-
     if fmt not in SUBMISSION_FORMATS:
         raise DatasetError(f"format: expected one of {list(SUBMISSION_FORMATS)}, got {fmt!r}")
     if (root is not None) != (fmt == "dexycb-pred"):
@@ -153,10 +141,7 @@ def import_submission(fmt: str, path: str | Path, gt_path: str | Path, out: str 
     path = Path(path)
     if fmt == "dexycb-pred":
         return _import_dexycb(path, read_hand_set(gt_path), Path(root), Path(out))
-    if fmt == "freihand-pred":
-        from graspeval.io.datasets.freihand import read_freihand_submission as read
-    else:
-        from graspeval.io.datasets.ho3d import read_ho3d_submission as read
+    read = read_freihand_submission if fmt == "freihand-pred" else read_ho3d_submission
     joints, verts = read(path)
     gt = read_hand_set(gt_path)
     if verts.shape[1] != N_MANO_VERTS:
@@ -178,8 +163,6 @@ def export_submission(fmt: str, pred_path: str | Path, out: str | Path, order: s
         mano_dir: where joints are not in the file, they are regressed from the vertices (MANO for mano-*).
         root: DexYCB only: the dataset folder (the results' image ids count the split's frames).
     """
-    from graspeval.io.schema import read_hand_set
-
     if fmt not in EXPORT_FORMATS:
         raise DatasetError(f"format: expected one of {list(EXPORT_FORMATS)}, got {fmt!r}")
     if (root is not None) != (fmt == "dexycb"):
@@ -192,22 +175,16 @@ def export_submission(fmt: str, pred_path: str | Path, out: str | Path, order: s
     if joints is None:
         if hs.hand_model in (None, "custom"):
             raise DatasetError(f"{pred_path}: no hand_joints and a custom hand: no joints to export")
-        from graspeval.assets.hands import load_topology
-
         joints = load_topology(hs.hand_model, mano_dir).joints_from_vertices(hs.hand_verts)
     if fmt == "dexycb":
         if order is not None:
             raise DatasetError("--order: DexYCB's image ids come from the split itself; leave --order out")
         return _export_dexycb(Path(pred_path), hs.sample_id, joints, Path(root), Path(out))
     if fmt == "freihand":
-        from graspeval.io.datasets.freihand import write_freihand_submission
-
         if order is not None:
             raise DatasetError("--order: FreiHAND's order is the sample index in the id; leave --order out")
         write_freihand_submission(out, hs.sample_id, joints, hs.hand_verts)
     else:
-        from graspeval.io.datasets.ho3d import read_split_order, write_ho3d_submission
-
         write_ho3d_submission(out, hs.sample_id, joints, hs.hand_verts,
                               None if order is None else read_split_order(order))
     return {"n_samples": len(hs), "n_verts": int(hs.hand_verts.shape[1])}
@@ -224,17 +201,12 @@ def _split_of_ids(where: Path, sample_id: np.ndarray) -> str:
 
 
 def _dexycb_image_index(root: Path, split: str) -> dict[str, int]:
-    from graspeval.io.datasets.dexycb import read_dexycb
-
     gt = read_dexycb(root, split)
     return {str(s): int(i) for s, i in zip(gt.sample_id, gt.extra["image_index"])}
 
 
 def _import_dexycb(path: Path, gt: Any, root: Path, out: Path) -> dict[str, Any]:
     """An HPE results file as a joints-only prediction file, one row per ground-truth sample."""
-    from graspeval.io.datasets.dexycb import read_hpe_results
-    from graspeval.io.schema import write_hand_set
-
     image_ids, joints = read_hpe_results(path)
     index = _dexycb_image_index(root, _split_of_ids(Path(gt.path), gt.sample_id))
     row_of = {int(i): k for k, i in enumerate(image_ids)}
@@ -249,8 +221,6 @@ def _import_dexycb(path: Path, gt: Any, root: Path, out: Path) -> dict[str, Any]
 
 def _export_dexycb(pred_path: Path, sample_id: np.ndarray, joints: np.ndarray, root: Path, out: Path) -> dict[str, Any]:
     """The HPE results file of one split: every annotated frame of it predicted, each under its toolkit index."""
-    from graspeval.io.datasets.dexycb import write_hpe_results
-
     split = _split_of_ids(pred_path, sample_id)
     index = _dexycb_image_index(root, split)
     unknown = [str(s) for s in sample_id if str(s) not in index]

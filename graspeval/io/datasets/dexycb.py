@@ -24,6 +24,8 @@ from typing import Any
 
 import numpy as np
 
+from graspeval.assets.hands import load_hand_model
+from graspeval.assets.skinning import pca_to_axis_angle, skin_hand
 from graspeval.io.datasets.common import DatasetError, DatasetSplit, as_array
 
 __all__ = ["DEXYCB_SPLITS", "IMAGE_SIZE", "SERIALS", "SUBJECTS", "YCB_CLASSES", "dexycb_split", "models_dir",
@@ -218,9 +220,6 @@ def read_dexycb(root: str | Path, split: str = "s0-test", mano_dir: str | Path |
 
 def _mano_verts(rows: list[dict[str, Any]], mano_dir: str | Path, side: str) -> np.ndarray:
     """(N, 778, 3) metres: global rotation, 45 PCA coefficients with the mean pose, betas, translation."""
-    from graspeval.assets.hands import load_hand_model
-    from graspeval.assets.skinning import pca_to_axis_angle, skin_hand
-
     model = load_hand_model(f"mano-{side}", mano_dir)
     pose_m = np.stack([r["pose_m"] for r in rows])
     fingers = pca_to_axis_angle(pose_m[:, 3:48], model, add_mean=True)

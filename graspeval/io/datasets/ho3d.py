@@ -20,17 +20,12 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from graspeval.io.datasets.common import (
-    FREIHAND_TO_HO3D,
-    HO3D_TO_FREIHAND,
-    DatasetError,
-    DatasetSplit,
-    as_array,
-    opengl_to_opencv_points,
-    opengl_to_opencv_pose,
-    read_xyz_verts_submission,
-    rodrigues,
-)
+from graspeval.assets.hands import load_hand_model
+from graspeval.assets.skinning import skin_hand
+from graspeval.io.datasets.common import (FREIHAND_TO_HO3D, HO3D_TO_FREIHAND, DatasetError, DatasetSplit, as_array,
+                                          opengl_to_opencv_points, opengl_to_opencv_pose, read_xyz_verts_submission,
+                                          rodrigues)
+from graspeval.safe_pickle import read_pickle_dict
 
 __all__ = ["HO3D_SPLITS", "IMAGE_SIZE", "read_ho3d", "read_ho3d_meta", "read_ho3d_submission",
            "read_split_order", "write_ho3d_submission"]
@@ -42,8 +37,6 @@ _TRAIN_KEYS = ("handPose", "handBeta", "handTrans", "handJoints3D")
 
 def read_ho3d_meta(path: str | Path) -> dict[str, Any]:
     """One ``meta/<frame>.pkl`` through the restricted unpickler; DatasetError when it is refused."""
-    from graspeval.safe_pickle import read_pickle_dict
-
     try:
         return read_pickle_dict(path)
     except (pickle.UnpicklingError, EOFError, ValueError, TypeError) as err:
@@ -151,9 +144,6 @@ def _split(root: Path, split: str, rows: list[dict[str, Any]], skipped: dict[str
 
 def _mano_verts(rows: list[dict[str, Any]], mano_dir: str | Path) -> np.ndarray:
     """(N, 778, 3) vertices, OpenCV frame: MANO posed by the full pose (no mean added), then moved."""
-    from graspeval.assets.hands import load_hand_model
-    from graspeval.assets.skinning import skin_hand
-
     model = load_hand_model("mano-right", mano_dir)
     pose = np.stack([r["pose"] for r in rows]).reshape(-1, 16, 3)
     n_beta = min(model.n_shape, min(len(r["beta"]) for r in rows))
