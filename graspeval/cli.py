@@ -103,14 +103,14 @@ ProtocolOpt = typer.Option("obman", "--protocol", help="SD protocol: obman (cach
 HandGeometryOpt = typer.Option("concave", "--hand-geometry", help="SD hand: concave (protocol) | convex (screening: one hull per hand part).")
 FailureValueOpt = typer.Option(None, "--failure-value", help="SD in metres given to a failed sample (GraspTTA: 0.10); failures are still counted.")
 StableThresholdOpt = typer.Option(2.0, "--stable-threshold", help="Cross-check: stable when SD < this, cm.")
-SdJitterOpt = typer.Option(0, "--sd-jitter", min=0, help="K extra SD simulations per sample with the scene translated by sub-millimetre offsets: SD's own noise.")
-SeedOpt = typer.Option(0, "--seed", help="Seed of the --sd-jitter offsets.")
+SdReplicatesOpt = typer.Option(0, "--sd-replicates", "--sd-jitter", min=0, help="K extra SD runs per sample, the whole scene translated by sub-millimetre offsets: sd_cm is the mean of the K + 1 runs, metrics.json gives sd_noise_cm (the simulation's noise of the mean). 0: the protocol's single run. --sd-jitter is an older name for it.")
+SeedOpt = typer.Option(0, "--seed", help="Seed of the --sd-replicates offsets.")
 NoProgressOpt = typer.Option(False, "--no-progress", help="No progress bar.")
 
 
 def _run_options(workers: str, scheduler: str | None, objects: Path | None, mano_dir: Path | None, skip_invalid: bool,
                  engines: str, protocol: str, hand_geometry: str, failure_value: float | None,
-                 stable_threshold: float, sd_jitter: int, seed: int, no_progress: bool) -> dict:
+                 stable_threshold: float, sd_replicates: int, seed: int, no_progress: bool) -> dict:
     """The shared options as RunConfig fields (ValueError naming the option on a bad value)."""
     from graspeval.runner.evaluation import resolve_workers
     from graspeval.sd import parse_engines
@@ -119,7 +119,7 @@ def _run_options(workers: str, scheduler: str | None, objects: Path | None, mano
     return dict(workers=workers, scheduler=scheduler, objects_dir=objects, mano_dir=mano_dir,
                 skip_invalid=skip_invalid, engines=parse_engines(engines), protocol=protocol,
                 hand_geometry=hand_geometry, failure_value_m=failure_value, stable_threshold_cm=stable_threshold,
-                sd_jitter=sd_jitter, seed=seed, progress=not no_progress)
+                sd_replicates=sd_replicates, seed=seed, progress=not no_progress)
 
 
 @app.command("evaluate")
@@ -135,7 +135,7 @@ def evaluate_cmd(pred: Path = typer.Argument(..., help="Prediction file (schema 
                  siv_exact: bool = typer.Option(False, "--siv-exact", help="Also siv_exact_cm3: exact intersection volume by mesh booleans (watertight objects)."),
                  engines: str = EnginesOpt, sd_protocol: str = ProtocolOpt, hand_geometry: str = HandGeometryOpt,
                  failure_value: Optional[float] = FailureValueOpt, stable_threshold: float = StableThresholdOpt,
-                 sd_jitter: int = SdJitterOpt, seed: int = SeedOpt, no_progress: bool = NoProgressOpt,
+                 sd_replicates: int = SdReplicatesOpt, seed: int = SeedOpt, no_progress: bool = NoProgressOpt,
                  preset: str = typer.Option("default", "--preset", help="Metrics the report leads with: default | freihand | ho3d | dexycb.")) -> None:
     """Score predictions: PD, SIV, contact (and SD); with --gt also MPJPE, MPVPE, F-scores, AUC."""
     from graspeval.evaluate import EvaluateConfig, evaluate
@@ -145,7 +145,7 @@ def evaluate_cmd(pred: Path = typer.Argument(..., help="Prediction file (schema 
 
     try:
         shared = _run_options(workers, scheduler, objects, mano_dir, skip_invalid, engines, sd_protocol, hand_geometry,
-                              failure_value, stable_threshold, sd_jitter, seed, no_progress)
+                              failure_value, stable_threshold, sd_replicates, seed, no_progress)
         config = EvaluateConfig(penetration=PenetrationConfig(pd_mode=pd_mode, siv_mode=siv_mode),
                                 simulate=not no_sim, siv_exact=siv_exact, preset=preset, **shared)
         doc = evaluate(pred, out, gt, config)
@@ -164,7 +164,7 @@ def sd_cmd(pred: Path = typer.Argument(..., help="Prediction file (schema v1 .np
            objects: Optional[Path] = ObjectsOpt, mano_dir: Optional[Path] = ManoOpt,
            protocol: str = ProtocolOpt, hand_geometry: str = HandGeometryOpt,
            failure_value: Optional[float] = FailureValueOpt, stable_threshold: float = StableThresholdOpt,
-           skip_invalid: bool = SkipInvalidOpt, sd_jitter: int = SdJitterOpt, seed: int = SeedOpt,
+           skip_invalid: bool = SkipInvalidOpt, sd_replicates: int = SdReplicatesOpt, seed: int = SeedOpt,
            no_progress: bool = NoProgressOpt) -> None:
     """Simulation Displacement alone: pybullet (obman protocol) and the MuJoCo cross-check; a crash loses only its sample."""
     from graspeval.io import SchemaError
@@ -173,7 +173,7 @@ def sd_cmd(pred: Path = typer.Argument(..., help="Prediction file (schema v1 .np
 
     try:
         config = SDRunConfig(**_run_options(workers, scheduler, objects, mano_dir, skip_invalid, engines, protocol,
-                                            hand_geometry, failure_value, stable_threshold, sd_jitter, seed,
+                                            hand_geometry, failure_value, stable_threshold, sd_replicates, seed,
                                             no_progress))
         doc = run_sd(pred, out, config)
     except SchemaError as err:
@@ -203,6 +203,7 @@ def compare_cmd(runs: list[Path] = typer.Argument(..., help="Run folders (from `
                 out: Path = typer.Option(..., "--out", help="Folder for compare.md, compare.html, compare.json."),
                 baseline: Optional[Path] = typer.Option(None, "--baseline", help="The run the others are compared with (default: the first)."),
                 fail_on: Optional[list[str]] = typer.Option(None, "--fail-on", help="METRIC:+X (absolute, report unit) or METRIC:+X% (of the baseline): exit 1 when a run is worse by more. Repeatable."),
+                gate: str = typer.Option("interval", "--gate", help="interval: fail only when the whole paired 95 % interval of the worsening (for SD with both runs' simulation noise) lies beyond the limit; mean: when the mean worsening does."),
                 allow_mismatch: bool = typer.Option(False, "--allow-mismatch", help="Compare runs on different samples, ground truth or protocols."),
                 seed: int = typer.Option(0, "--seed", help="Seed of the bootstrap."),
                 n_boot: int = typer.Option(1000, "--n-boot", min=1, help="Bootstrap resamples.")) -> None:
@@ -219,8 +220,8 @@ def compare_cmd(runs: list[Path] = typer.Argument(..., help="Run folders (from `
             paths.insert(0, baseline)
         base = 0 if baseline is None else [p.resolve() for p in paths].index(baseline.resolve())
         loaded = [load_run(p) for p in paths]
-        result = compare_runs(loaded, CompareConfig(baseline=base, gates=gates, allow_mismatch=allow_mismatch,
-                                                    seed=seed, n_boot=n_boot))
+        result = compare_runs(loaded, CompareConfig(baseline=base, gates=gates, gate_rule=gate,
+                                                    allow_mismatch=allow_mismatch, seed=seed, n_boot=n_boot))
     except (GateError, RunMismatchError, RunFolderError, ValueError) as err:
         _fail(str(err))
     files = write_compare(result, out)

@@ -61,7 +61,7 @@ def _sd(pred: Path, out: Path, workers: int, replicates: int = 0, seed: int = 0)
     from graspeval.sd import SDRunConfig, run_sd
 
     run_sd(pred, out, SDRunConfig(engines=("pybullet",), workers=workers, progress=False, report=False,
-                                  sd_jitter=replicates, seed=seed))
+                                  sd_replicates=replicates, seed=seed))
     return {r["sample_id"]: r for r in load_run(out).rows}
 
 

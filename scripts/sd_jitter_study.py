@@ -31,7 +31,7 @@ def main(argv=None) -> None:
     rows, summaries = [], {}
     for label, name in FILES:
         config = SDRunConfig(engines=("pybullet",), protocol=args.protocol, workers=args.workers, progress=False,
-                             sd_jitter=args.k, seed=args.seed)
+                             sd_replicates=args.k, seed=args.seed)
         t0 = time.perf_counter()
         doc = run_sd(ROOT / "assets" / "demo" / name, args.out / Path(name).stem, config)
         wall = time.perf_counter() - t0

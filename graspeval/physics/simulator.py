@@ -97,9 +97,10 @@ class SDSimulator:
     typed error is returned in ``sim_error`` ("engine: ErrorType: reason"); any other exception is a bug
     and propagates; with ``failure_value_m`` a failed sd_cm is replaced by
     that value (GraspTTA's 0.10 m) and the error is still returned, so the report counts it.
-    With ``jitter`` K > 0 the pybullet run is repeated K times with the whole scene translated by
-    sub-millimetre offsets from ``seed`` (``graspeval.physics.jitter``): sd_jitter_cm (K values),
-    sd_jitter_std_cm, sd_jitter_range_cm and sd_verdict_flips are added.
+    With ``jitter`` K > 0 (``--sd-replicates K``) the pybullet run is repeated K times with the whole scene
+    translated by sub-millimetre offsets from ``seed`` (``graspeval.physics.jitter``): sd_cm becomes the mean
+    over the K + 1 runs, and sd_single_cm (the unperturbed run), sd_jitter_cm (K values), sd_jitter_std_cm,
+    sd_jitter_range_cm, sd_verdict_flips and sd_stable_prob are added. K = 0 is the protocol's single run.
     """
 
     config: SimConfig = SimConfig()
@@ -156,7 +157,9 @@ class SDSimulator:
         if self.jitter:  # only then, so that runs without jitter keep their protocol record
             doc["jitter"] = {"k": self.jitter, "max_offset_m": self.jitter_max_offset_m, "seed": self.seed,
                              "offsets_m": jitter_offsets(self.jitter, self.seed, self.jitter_max_offset_m).tolist(),
-                             "what": "whole scene translated; pybullet sd_cm re-run per offset"}
+                             "what": "whole scene (hand and object) translated by each offset and the pybullet SD "
+                                     "re-run; sd_cm is the mean over the unperturbed run and the K re-runs, "
+                                     "sd_single_cm the unperturbed run alone"}
         return doc
 
     def _labels(self, n_verts: int) -> np.ndarray | None:

@@ -14,6 +14,7 @@ from graspeval.report.bootstrap import paired_bootstrap_ci
 from graspeval.report.rundir import METRIC_BY_KEY, METRICS, RunData
 
 __all__ = [
+    "GATE_RULES",
     "gate_line",
     "paired_differences",
     "COMPARE_SCHEMA",
@@ -32,7 +33,8 @@ __all__ = [
 COMPARE_SCHEMA = "graspeval.compare/1"
 # Protocol entries that describe the input rather than how numbers are computed (a MANO and an
 # open-hand method are comparable), and free text that says what the other entries already say.
-# --sd-jitter adds re-runs beside sd_cm without changing it, so runs with and without it compare.
+# --sd-replicates K changes only how much simulation noise sd_cm carries (its mean over K + 1 runs estimates
+# the same expected SD as a single run), so runs with different K compare; the gate accounts for their noise.
 PROTOCOL_IGNORED = ("hand_model", "closed_hand", "simulation_status", "accuracy.joints", "contact_iou", "preset",
                     "evaluation", "simulation.jitter")
 ERR_GATE_SYNTAX = ("--fail-on {text!r}: expected METRIC:+X (absolute, in the metric's report unit) or "
@@ -46,6 +48,10 @@ PENETRATION_MODE_KEYS = ("pd_mode", "siv_mode")  # checked first, with their own
 _DEFAULT_MODES = {"pd_mode": "default", "siv_mode": "solid"}  # runs written before the keys existed
 _GATE_RE = re.compile(r"^\s*([a-z0-9_]+)\s*:\s*\+?\s*([0-9]*\.?[0-9]+(?:[eE][-+]?[0-9]+)?)\s*(%?)\s*$")
 _EDGE_REL_TOL = 1e-9  # a change equal to the limit up to float rounding passes the gate
+# interval: fail only when the whole paired 95 % interval of the worsening lies beyond the limit (its near end
+# does); mean: when the mean worsening does (the rule before intervals, noise and all)
+GATE_RULES = ("interval", "mean")
+ERR_GATE_RULE = "--gate: expected one of {rules}, got {rule!r}"
 # Below this (report units) a baseline is float noise (aligned errors of a perfect run are ~1e-10 cm):
 # no relative difference is given, and intervals within it of 0 do not count as a change.
 ZERO_TOL = 1e-6
@@ -96,6 +102,7 @@ class CompareConfig:
 
     baseline: int = 0
     gates: tuple[Gate, ...] = ()
+    gate_rule: str = "interval"  # GATE_RULES
     allow_mismatch: bool = False
     seed: int = 0
     n_boot: int = 1000
@@ -203,12 +210,47 @@ def _differences(base: RunData, run: RunData) -> dict[str, Any]:
     return out
 
 
-def evaluate_gates(result: Mapping[str, Any], gates: Sequence[Gate]) -> list[dict[str, Any]]:
-    """One entry per (gate, non-baseline run): baseline, value, worsening, limit, failed.
+def _sim_noise(result: Mapping[str, Any], metric: str, name: str) -> tuple[float, list[str]]:
+    """The simulation-noise half-width (95 %) to add to the paired interval of ``metric`` for run ``name``.
 
-    Fails when the worsening (signed so that positive is worse) exceeds the limit; a change equal
-    to the limit up to float rounding passes. Raises GateError when a value is missing.
+    For sd_cm: sqrt(a^2 + b^2) of the baseline's and the run's ``sd_noise_cm`` (replicated runs); a run
+    without replicates contributes nothing, and is named in the returned list. Other metrics: 0.
     """
+    if metric != "sd_cm":
+        return 0.0, []
+    halves, unknown = [], []
+    for which, run in (("baseline " + result["baseline"], result["baseline"]), ("run " + name, name)):
+        value = result.get("sd_noise", {}).get(run)
+        (unknown.append(which) if value is None else halves.append(float(value)))
+    return float(np.hypot(*halves)) if len(halves) == 2 else (halves[0] if halves else 0.0), unknown
+
+
+def _worsening_interval(result: Mapping[str, Any], gate: Gate, name: str, better: str) -> dict[str, Any] | None:
+    """The paired 95 % interval of the worsening (positive = worse), widened in quadrature by the simulation's
+    noise for SD, or None when the metric has no per-sample values (then the gate judges the mean)."""
+    ci = result["paired"].get(name, {}).get(gate.metric)
+    if ci is None:
+        return None
+    noise, unknown = _sim_noise(result, gate.metric, name)
+    mean, low, high = ci["mean"], ci["low"], ci["high"]
+    low, high = mean - float(np.hypot(mean - low, noise)), mean + float(np.hypot(high - mean, noise))
+    if better == "higher":
+        mean, low, high = -mean, -high, -low
+    return {"mean": mean, "low": low, "high": high, "sim_noise": noise, "sim_noise_unknown": unknown}
+
+
+def evaluate_gates(result: Mapping[str, Any], gates: Sequence[Gate], rule: str = "interval") -> list[dict[str, Any]]:
+    """One entry per (gate, non-baseline run): baseline, value, worsening and its interval, limit, failed.
+
+    ``rule`` "interval" (default): a run fails only when the whole paired 95 % interval of its worsening
+    (signed so that positive is worse; the sampling interval of compare's paired bootstrap, for SD widened
+    in quadrature by both runs' simulation noise, ``sd_noise_cm``) lies beyond the limit, i.e. its near end
+    does; a metric without per-sample values (AUC, engine agreement) is judged on its mean. ``rule`` "mean":
+    fails when the mean worsening exceeds the limit. A change equal to the limit up to float rounding
+    passes. Raises GateError when a value is missing.
+    """
+    if rule not in GATE_RULES:
+        raise GateError(ERR_GATE_RULE.format(rules=", ".join(GATE_RULES), rule=rule))
     checks = []
     for gate in gates:
         spec = METRIC_BY_KEY[gate.metric]
@@ -222,9 +264,15 @@ def evaluate_gates(result: Mapping[str, Any], gates: Sequence[Gate]) -> list[dic
             worsening = d["diff"] if spec.better == "lower" else -d["diff"]
             limit = gate.limit(d["baseline"])
             tol = _EDGE_REL_TOL * max(1.0, abs(d["baseline"]), abs(d["value"]))
+            interval = _worsening_interval(result, gate, name, spec.better) if rule == "interval" else None
+            judged = worsening if interval is None else interval["low"]
             checks.append({"rule": gate.rule, "run": name, "metric": gate.metric, "better": spec.better,
                            "baseline": d["baseline"], "value": d["value"], "worsening": worsening,
-                           "limit": limit, "failed": bool(worsening > limit + tol)})
+                           "interval": None if interval is None else [interval["low"], interval["high"]],
+                           "sim_noise": None if interval is None else interval["sim_noise"],
+                           "sim_noise_unknown": [] if interval is None else interval["sim_noise_unknown"],
+                           "judged_on": "mean" if interval is None else "interval",
+                           "limit": limit, "failed": bool(judged > limit + tol)})
     return checks
 
 
@@ -233,8 +281,17 @@ def gate_line(check: Mapping[str, Any]) -> str:
     unit = METRIC_BY_KEY[check["metric"]].unit
     unit = f" {unit}" if unit else ""
     verdict = "FAIL" if check["failed"] else "pass"
+    interval = check.get("interval")
+    if interval is None:
+        how = f", judged on the mean (limit {check['limit']:.4g}{unit})"
+    else:
+        noise = f", simulation noise +-{check['sim_noise']:.3g}{unit} included" if check.get("sim_noise") else ""
+        unknown = (f", simulation noise unknown for {' and '.join(check['sim_noise_unknown'])} (no replicates)"
+                   if check.get("sim_noise_unknown") else "")
+        how = (f", 95 % interval [{interval[0]:+.4g}, {interval[1]:+.4g}]{unit}{noise}{unknown}; fails when its near "
+               f"end exceeds the limit {check['limit']:.4g}{unit}")
     return (f"{verdict} {check['rule']}: run {check['run']}: {check['metric']} {check['value']:.4g}{unit} vs baseline "
-            f"{check['baseline']:.4g}{unit}, worse by {check['worsening']:+.4g}{unit} (limit {check['limit']:.4g}{unit})")
+            f"{check['baseline']:.4g}{unit}, worse by {check['worsening']:+.4g}{unit}{how}")
 
 
 def compare_runs(runs: Sequence[RunData], config: CompareConfig = CompareConfig()) -> dict[str, Any]:
@@ -270,6 +327,8 @@ def compare_runs(runs: Sequence[RunData], config: CompareConfig = CompareConfig(
     }
     result["sd_jitter"] = {names[i]: jitter_comparison(base.metrics.get("sd_jitter"), runs[i].metrics.get("sd_jitter"),
                                                        result["differences"][names[i]]["sd_cm"]["diff"]) for i in others}
-    result["gates"] = evaluate_gates(result, config.gates)
+    result["sd_noise"] = {n: r.metrics.get("sd_noise_cm") for n, r in zip(names, runs)}
+    result["gate_rule"] = config.gate_rule
+    result["gates"] = evaluate_gates(result, config.gates, config.gate_rule)
     result["gates_spec"] = [asdict(g) for g in config.gates]
     return result

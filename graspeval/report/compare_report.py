@@ -36,12 +36,23 @@ def _gates_block(result: Mapping[str, Any]) -> list[Block]:
     rows = []
     for g in result["gates"]:
         spec = METRIC_BY_KEY[g["metric"]]
+        interval = g.get("interval")
+        shown = "mean only" if interval is None else f"[{interval[0]:+{spec.fmt}}, {interval[1]:+{spec.fmt}}]"
+        if g.get("sim_noise_unknown"):
+            shown += " (no replicates: " + ", ".join(g["sim_noise_unknown"]) + ")"
         rows.append((g["rule"], g["run"], fmt_value(g["baseline"], spec.fmt), fmt_value(g["value"], spec.fmt),
-                     f"{g['worsening']:+{spec.fmt}}", fmt_value(g["limit"], spec.fmt),
+                     f"{g['worsening']:+{spec.fmt}}", shown, fmt_value(g["limit"], spec.fmt),
                      "FAIL" if g["failed"] else "pass"))
+    rule = result.get("gate_rule", "mean")
+    how = ("a run fails when the whole paired 95 % interval of its worsening lies beyond the limit (its near end "
+           "does); for SD the interval holds both runs' simulation noise (sd_noise_cm, from --sd-replicates) beside "
+           "the sampling interval; a metric without per-sample values is judged on its mean"
+           if rule == "interval" else "a run fails when its mean worsening exceeds the limit (--gate mean)")
     return [Heading("Regression gate"),
-            Table(("rule", "run", "baseline", "run value", "worse by", "limit", "result"), tuple(rows), "gates",
-                  "worse by: increase for error metrics, decrease for scores (see the direction column below)")]
+            Table(("rule", "run", "baseline", "run value", "worse by", "95 % interval of worse by", "limit", "result"),
+                  tuple(rows), "gates",
+                  "worse by: increase for error metrics, decrease for scores (see the direction column below); "
+                  + how)]
 
 
 def _shown_metrics(result: Mapping[str, Any]) -> list[str]:

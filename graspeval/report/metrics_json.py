@@ -58,6 +58,9 @@ SAMPLE_COLUMNS = ("sample_id", "object_id", "status", "error", "mpjpe_cm", "mpvp
                   "sim_error", "st_mpjpe_cm", "f5_unaligned", "f15_unaligned",
                   "pd_exact_test_mm", "n_inside_unconfirmed", "cutoff_skipped_share", "siv_solid_cm3",
                   "sd_jitter_std_cm", "sd_jitter_range_cm", "sd_verdict_flips")
+# columns added after SAMPLE_COLUMNS when the run has replicates (--sd-replicates K > 0); K = 0 files keep the
+# published protocol's columns byte for byte
+REPLICATE_COLUMNS = ("sd_single_cm", "sd_stable_prob")
 AUC_ZERO_M = 1e-12  # joint errors below this (float noise of the alignment, ~1e-16 m) count as exactly 0
 STABLE_THRESHOLD_CM = 2.0  # PROTOCOLS.md: the engines agree when both are below or both above
 
@@ -109,14 +112,15 @@ def aggregate(ok_metrics: Sequence[Mapping[str, Any]],
     return out
 
 
-def per_sample_rows(results: Sequence[Any], object_ids: Mapping[str, str]) -> list[dict[str, Any]]:
-    """One row per stored result (``StoredResult``), ``SAMPLE_COLUMNS``, report units, None as ''."""
+def per_sample_rows(results: Sequence[Any], object_ids: Mapping[str, str],
+                    columns: Sequence[str] = SAMPLE_COLUMNS) -> list[dict[str, Any]]:
+    """One row per stored result (``StoredResult``), ``columns``, report units, None as ''."""
     rows = []
     for r in results:
         m = r.metrics
         row: dict[str, Any] = {"sample_id": r.sample_id, "object_id": object_ids.get(r.sample_id, ""),
                                "status": r.status, "error": r.error or ""}
-        for key in SAMPLE_COLUMNS[4:]:
+        for key in columns[4:]:
             src, factor = _MEANS.get(key) or _ARTEFACT_COLUMNS.get(key) or (key, None)
             value = m.get(src)
             if value is not None and factor is not None:
@@ -189,6 +193,16 @@ def _versions() -> dict[str, str]:
     return out
 
 
+def replicate_metrics(ok: Sequence[Mapping[str, Any]], summary: Mapping[str, Any]) -> dict[str, Any]:
+    """metrics.json keys of a replicated run: ``sd_noise_cm`` (95 % half-width of mean SD from the simulation
+    alone), ``sd_single_cm`` (mean of the unperturbed runs, the published protocol's number on the same
+    samples) and ``sd_stable_prob`` (mean per-sample probability of the stable verdict over the runs)."""
+    single = _values(ok, "sd_single_cm")
+    prob = _values(ok, "sd_stable_prob")
+    return {"sd_noise_cm": summary.get("sd_noise_cm"), "sd_single_cm": float(single.mean()) if single.size else None,
+            "sd_stable_prob": float(prob.mean()) if prob.size else None}
+
+
 def write_metrics(out_dir: str | Path, results: Sequence[Any], object_ids: Mapping[str, str],
                   protocol: Mapping[str, Any], invalid: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     """Write ``metrics.json`` and ``per_sample.csv`` atomically into ``out_dir``; return the JSON dict.
@@ -219,14 +233,18 @@ def write_metrics(out_dir: str | Path, results: Sequence[Any], object_ids: Mappi
         [{"sample_id": r.sample_id, **r.metrics} for r in results if r.status == "ok"], protocol)
     jitter = simulation.get("jitter") or {}
     doc["sd_jitter"] = run_jitter_summary(ok, int(jitter.get("k", 0)), float(jitter.get("max_offset_m", 0.0)))
+    columns = SAMPLE_COLUMNS
+    if doc["sd_jitter"] is not None:  # replicated SD: its single-run mean, noise and verdict probability
+        columns = SAMPLE_COLUMNS + REPLICATE_COLUMNS
+        doc |= replicate_metrics(ok, doc["sd_jitter"])
     doc["protocol"] = dict(protocol)
     doc["invalid"] = [dict(i) for i in invalid]
     doc["failed"] = [{"sample_id": r.sample_id, "error": r.error} for r in results if r.status != "ok"]
     doc["versions"] = _versions()
     buf = io.StringIO()
-    writer = csv.DictWriter(buf, fieldnames=list(SAMPLE_COLUMNS), lineterminator="\n")
+    writer = csv.DictWriter(buf, fieldnames=list(columns), lineterminator="\n")
     writer.writeheader()
-    writer.writerows(per_sample_rows(results, object_ids))
+    writer.writerows(per_sample_rows(results, object_ids, columns))
     atomic_write_text(out_dir / "per_sample.csv", buf.getvalue())
     atomic_write_text(out_dir / "metrics.json", json.dumps(doc, indent=2) + "\n")
     return doc

@@ -67,15 +67,15 @@ class RunConfig:
     stable_threshold_cm: float = STABLE_THRESHOLD_CM  # cross-check: stable when SD < this, cm
     sim: SimConfig = SimConfig()  # engine parameters (its hand_geometry is replaced by the one above)
     cache_dir: Path | None = None  # decompositions (default graspeval.assets.objects.default_cache_dir())
-    sd_jitter: int = 0  # K extra pybullet runs per sample with the scene translated (graspeval.physics.jitter)
-    seed: int = 0  # the jitter offsets' seed
+    sd_replicates: int = 0  # K extra pybullet runs per sample, the scene translated; sd_cm their mean (physics.jitter)
+    seed: int = 0  # the replicate offsets' seed
 
     def simulator(self, hand_model: str) -> SDSimulator:
         """The SD hook these options describe, for a prediction file's hand model."""
         return make_simulator(hand_model, self.mano_dir, engines=self.engines, protocol=self.protocol,
                               hand_geometry=self.hand_geometry, failure_value_m=self.failure_value_m,
                               stable_threshold_cm=self.stable_threshold_cm, config=self.sim,
-                              cache_dir=self.cache_dir, jitter=self.sd_jitter,
+                              cache_dir=self.cache_dir, jitter=self.sd_replicates,
                               jitter_max_offset_m=JITTER_MAX_OFFSET_M, seed=self.seed)
 
 

@@ -30,6 +30,9 @@ __all__ = [
 # Per-sample simulation fields; None while the simulation is off (the SD hook fills them).
 SIM_FIELDS = ("sd_cm", "sd_mujoco_cm", "sd_convex_hand_cm", "sim_error")
 FSCORE_THRESHOLDS_M = (0.005, 0.015)
+# Per-sample fields of the replicated SD (--sd-replicates K > 0; graspeval.physics.jitter.sample_jitter)
+REPLICATE_FIELDS = ("sd_single_cm", "sd_jitter_cm", "sd_jitter_std_cm", "sd_jitter_range_cm", "sd_verdict_flips",
+                    "sd_stable_prob")
 
 # A simulator takes (hand_verts (V, 3) metres camera frame, hand_faces (F, 3), object model,
 # object_pose (4, 4)) and returns a mapping with some of sd_cm, sd_mujoco_cm, sd_convex_hand_cm.
@@ -181,7 +184,7 @@ def _simulate(spec: WorkerSpec, job: SampleJob, model: Any) -> dict[str, Any]:
         value = values.get(key)
         out[key] = None if value is None else float(value)
     out["sim_error"] = values.get("sim_error")
-    out |= {k: v for k, v in values.items() if k.startswith("sd_jitter") or k == "sd_verdict_flips"}  # --sd-jitter
+    out |= {k: v for k, v in values.items() if k in REPLICATE_FIELDS}  # --sd-replicates K
     return out
 
 

@@ -95,7 +95,8 @@ def _compare(*args):
 def test_relative_gate_at_the_edge(tmp_path, run_sd, code):
     base = _run(tmp_path / "base", [1.0, 1.0], sd_cm=[1.0, 3.0])  # SD 2.0 cm
     other = _run(tmp_path / "other", [1.0, 1.0], sd_cm=run_sd)  # 2.1 cm: exactly +5 %
-    r = _compare(base, other, "--out", tmp_path / "cmp", "--fail-on", "sd_cm:+5%")
+    # the edge of the limit itself, on the mean (--gate mean); the interval rule's edge: test_compare_gates_noise.py
+    r = _compare(base, other, "--out", tmp_path / "cmp", "--fail-on", "sd_cm:+5%", "--gate", "mean")
     assert r.exit_code == code, r.output
     if code:
         assert "FAIL sd_cm:+5%: run other" in r.output
@@ -105,7 +106,7 @@ def test_relative_gate_at_the_edge(tmp_path, run_sd, code):
 def test_absolute_gate_at_the_edge(tmp_path, run_pd, code):
     base = _run(tmp_path / "base", [1.0, 1.0])
     other = _run(tmp_path / "other", run_pd)
-    r = _compare(base, other, "--out", tmp_path / "cmp", "--fail-on", "pd_mm:+0.5")
+    r = _compare(base, other, "--out", tmp_path / "cmp", "--fail-on", "pd_mm:+0.5", "--gate", "mean")
     assert r.exit_code == code, r.output
 
 
