@@ -112,9 +112,38 @@ def _cost(n: int, ks: tuple[int, ...]) -> dict[int, float]:
     return out
 
 
+def _ulp(name: str) -> dict[str, dict]:
+    """Per-sample SD (the hook in this process) of a demo file as given against one float64 ulp on every hand
+    vertex coordinate, and against one ulp on the object pose's translation: what the last bit does."""
+    from graspeval.assets.hands import load_topology
+    from graspeval.assets.objects import ObjectLibrary
+    from graspeval.io.schema import read_hand_set
+    from graspeval.physics.simulator import make_simulator
+
+    hs = read_hand_set(ROOT / "assets" / "demo" / f"{name}.npz")
+    faces = load_topology(hs.hand_model).faces
+    library = ObjectLibrary()
+    sim = make_simulator(hs.hand_model, engines=("pybullet",))
+    base, hand, pose = {}, {}, {}
+    for i, sid in enumerate(str(s) for s in hs.sample_id):
+        model = library.get(str(hs.object_id[i]))
+        v, p = hs.hand_verts[i].astype(np.float64), hs.object_pose[i].astype(np.float64)
+        base[sid] = sim(v, faces, model, p)["sd_cm"]
+        again = sim(v.copy(), faces, model, p.copy())["sd_cm"]
+        if again != base[sid]:
+            raise AssertionError(f"{name} {sid}: the same float64 input gave {base[sid]} and {again}")
+        hand[sid] = sim(np.nextafter(v, np.inf), faces, model, p)["sd_cm"]
+        moved = p.copy()
+        moved[:3, 3] = np.nextafter(moved[:3, 3], np.inf)
+        pose[sid] = sim(v, faces, model, moved)["sd_cm"]
+    clean = {s: b for s, b in base.items() if b is not None}
+    return {"hand": _change(clean, {s: v for s, v in hand.items() if v is not None}),
+            "pose": _change(clean, {s: v for s, v in pose.items() if v is not None})}
+
+
 def _markdown(changes: dict, noise: dict, cost: dict, args) -> str:
     rows = []
-    for name in FILES:
+    for name in FILES:  # the file perturbations (changes["ulp"] is its own table)
         for label, key in PERTURBATIONS:
             c = changes[name][key]
             rows.append(f"| {name} | {label} | {c['n_over_0.01']} / {c['n']} | {c['n_over_0.5']} | {c['max_cm']:.2f} | "
@@ -123,12 +152,20 @@ def _markdown(changes: dict, noise: dict, cost: dict, args) -> str:
              f"{n['n_needed_single']} | " + " | ".join(str(n['n_needed_replicated'][k]) for k in (2, 4, 8)) + " |"
              for name, n in noise.items()]
     crow = " | ".join(f"{cost[k]:.0f}" for k in sorted(cost))
+    urows = [f"| {name} | {label} | {c['n_over_0.01']} / {c['n']} | {c['n_over_0.5']} | {c['max_cm']:.2f} | "
+             f"{c['flips']} | {c['r']:.3f} | {c['mean_shift_cm']:+.3f} |"
+             for name, u in changes.get("ulp", {}).items()
+             for label, c in (("1 ulp, every hand vertex", u["hand"]), ("1 ulp, object translation", u["pose"]))]
+    ulp = ("" if not urows else "\n\nThe last bit (float64, the SD hook called in one process; the same input twice "
+           "gives the same SD bit for bit on every sample, checked):\n\n| file | perturbation | SD changed > 0.01 cm | "
+           "> 0.5 cm | largest change cm | verdict flips | r | mean shift cm |\n|---|---|---|---|---|---|---|---|\n"
+           + "\n".join(urows))
     return (f"Protocol `obman`, pybullet only. Command: `.venv/bin/python scripts/sd_chaos_study.py --out DIR "
             f"--workers {args.workers} --k {args.k} --seed {args.seed} --write`.\n\n"
             "Per-sample SD of each file against the same file perturbed (2 cm verdict; r: per-sample Pearson "
             "correlation; mean shift: change of the set's mean SD):\n\n"
             "| file | perturbation | SD changed > 0.01 cm | > 0.5 cm | largest change cm | verdict flips | r | "
-            "mean shift cm |\n|---|---|---|---|---|---|---|---|\n" + "\n".join(rows) + "\n\n"
+            "mean shift cm |\n|---|---|---|---|---|---|---|---|\n" + "\n".join(rows) + ulp + "\n\n"
             f"Simulation noise per sample from K = {args.k} replicates (whole scene translated by offsets uniform in "
             "[-0.5, 0.5] mm per axis; s_i the standard deviation of sample i over its K + 1 runs), and the samples "
             f"a set needs before the 95 % simulation-noise half-width of its mean SD is at most {TARGET_CM} cm "
@@ -159,6 +196,8 @@ def main(argv=None) -> None:
             changes[name][key] = _change(base, _values(_sd(pert, args.out / name / key, args.workers)))
         noise[name] = _noise(_sd(src, args.out / name / f"replicates{args.k}", args.workers, args.k, args.seed), args.k)
         print(name, json.dumps(changes[name]), json.dumps(noise[name]), flush=True)
+    changes["ulp"] = {name: _ulp(name) for name in ("gt", "pred_medium")}
+    print("ulp", json.dumps(changes["ulp"]), flush=True)
     cost = _cost(args.cost_n, (0, 2, 4, 8))
     (args.out / "summary.json").write_text(json.dumps({"changes": changes, "noise": noise, "cost_ms": cost},
                                                       indent=2) + "\n")

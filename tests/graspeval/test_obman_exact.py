@@ -13,12 +13,12 @@ import tempfile
 import numpy as np
 import pytest
 import trimesh
+from sd_samples import placements, write_placements
 
 from graspeval.physics.config import SimConfig, free_fall_distance
 from graspeval.physics.objfile import write_obj_f
 from graspeval.physics.obman_exact import simulate_obman_exact
 from graspeval.physics.pybullet_sd import PYBULLET_LINEAR_DAMPING
-from sd_samples import placements, write_placements
 
 
 def _reference_save_obj(filename, verts, faces):
@@ -152,3 +152,24 @@ def test_cli_refuses_bad_protocol_options(tmp_path):
                                                             "--hand-geometry", "convex"]):
         r = runner.invoke(app, [*map(str, args), "--out", str(tmp_path / "x"), "--no-progress"])
         assert r.exit_code == 2 and "Traceback" not in r.output, (args, r.output)
+
+
+def test_the_contract_sd_is_bit_equal_given_bit_identical_float64_inputs():
+    """Per-sample SD is a function of its float64 inputs and of nothing else (not of the call's history, the
+    process or the temporary files); what one ulp more does is measured, not asserted: reports/benchmarks.md,
+    "SD chaos under float-level perturbation" (scripts/sd_chaos_study.py)."""
+    from graspeval.assets.hands import load_topology
+    from graspeval.assets.objects import ObjectLibrary
+
+    ids, verts, poses, objs = placements(3, seed=6)
+    faces = load_topology("openhand-right").faces
+    library = ObjectLibrary()
+    for i in range(3):
+        model = library.get(str(objs[i]))
+        v, p = verts[i].astype(np.float64), poses[i].astype(np.float64)
+        first = simulate_obman_exact(v, faces, model.vertices, model.faces, p, SimConfig()).sd_m
+        other = simulate_obman_exact(v, faces, model.vertices, model.faces, poses[(i + 1) % 3].astype(np.float64),
+                                     SimConfig())  # another scene in between
+        again = simulate_obman_exact(v.copy(), faces.copy(), model.vertices.copy(), model.faces.copy(), p.copy(),
+                                     SimConfig()).sd_m
+        assert other.sd_m >= 0 and first == again  # bit for bit
