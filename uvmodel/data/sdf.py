@@ -12,6 +12,8 @@ import numpy as np
 import torch
 import torch.nn.functional as nnf
 
+from uvmodel.checks import check_shape
+
 __all__ = ["SDFGrid", "SDFConfig", "compute_sdf_grid", "hand_candidates", "load_or_compute_sdf", "object_intrusion",
            "sdf_cache_dir", "sdf_lookup", "surface_samples"]
 
@@ -177,8 +179,7 @@ def sdf_lookup(sdf: TorchSDF, points: torch.Tensor) -> torch.Tensor:
     Returns:
         (B, P) float, metres, negative inside.
     """
-    if points.ndim != 3 or points.shape[2] != 3:
-        raise ValueError(f"points: expected shape (B, P, 3), got {tuple(points.shape)}")
+    check_shape("points", points, ("B", "P", 3))
     clamped = torch.maximum(torch.minimum(points, sdf.hi), sdf.lo)
     outside = (points - clamped).norm(dim=-1)
     norm = (clamped - sdf.lo) / (sdf.hi - sdf.lo) * 2 - 1

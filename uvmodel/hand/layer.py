@@ -9,6 +9,7 @@ import numpy as np
 import torch
 
 from graspeval.assets.hands import MANO_TO_FREIHAND, HandModelData, load_hand_model
+from uvmodel.checks import check_shape
 from uvmodel.hand.lbs import lbs, lbs_rotmat, pca_to_axis_angle
 
 __all__ = ["HandOutput", "HandLayer", "hand_layer_for"]
@@ -22,17 +23,6 @@ class HandOutput:
 
     verts: torch.Tensor
     joints: torch.Tensor
-
-
-def _check(name: str, value: torch.Tensor, shape: tuple, dtype: torch.dtype) -> None:
-    """Raise ValueError unless ``value`` is a tensor of ``dtype`` whose shape matches (str = any size)."""
-    if not isinstance(value, torch.Tensor):
-        raise ValueError(f"{name}: expected a torch.Tensor, got {type(value).__name__}")
-    if value.ndim != len(shape) or any(isinstance(s, int) and s != a for s, a in zip(shape, value.shape)):
-        wanted = "(" + ", ".join(str(s) for s in shape) + ")"
-        raise ValueError(f"{name}: expected shape {wanted}, got {tuple(value.shape)}")
-    if value.dtype != dtype:
-        raise ValueError(f"{name}: expected dtype {dtype}, got {value.dtype}")
 
 
 class HandLayer(torch.nn.Module):
@@ -108,7 +98,7 @@ class HandLayer(torch.nn.Module):
         Returns:
             HandOutput(verts (B, V, 3), joints (B, 21, 3) in the FreiHAND order), metres.
         """
-        _check("axis_angle", axis_angle, ("B", N_JOINTS, 3), self.dtype)
+        check_shape("axis_angle", axis_angle, ("B", N_JOINTS, 3), self.dtype)
         betas = self._checked_betas(betas, transl, axis_angle)
         result = lbs(betas, axis_angle, self.v_template, self.shapedirs, self.posedirs,
                      self.J_regressor, self.parents, self.lbs_weights)
@@ -122,7 +112,7 @@ class HandLayer(torch.nn.Module):
             rotmat: (B, 16, 3, 3) float rotation matrices, MANO joint order (0 = global rotation).
             betas, transl: as ``forward``.
         """
-        _check("rotmat", rotmat, ("B", N_JOINTS, 3, 3), self.dtype)
+        check_shape("rotmat", rotmat, ("B", N_JOINTS, 3, 3), self.dtype)
         betas = self._checked_betas(betas, transl, rotmat)
         result = lbs_rotmat(betas, rotmat, self.v_template, self.shapedirs, self.posedirs,
                             self.J_regressor, self.parents, self.lbs_weights)
@@ -132,9 +122,9 @@ class HandLayer(torch.nn.Module):
         batch = pose.shape[0]
         if betas is None:
             betas = pose.new_zeros(batch, self.n_shape)
-        _check("betas", betas, (batch, self.n_shape), self.dtype)
+        check_shape("betas", betas, (batch, self.n_shape), self.dtype)
         if transl is not None:
-            _check("transl", transl, (batch, 3), self.dtype)
+            check_shape("transl", transl, (batch, 3), self.dtype)
         return betas
 
     def _output(self, verts: torch.Tensor, joints: torch.Tensor, transl: torch.Tensor | None) -> HandOutput:
@@ -158,11 +148,11 @@ class HandLayer(torch.nn.Module):
         """
         if self.hands_components is None:
             raise ValueError(f"pca: the hand model {self.name!r} has no PCA components (hands_components)")
-        _check("pca", pca, ("B", "K"), self.dtype)
+        check_shape("pca", pca, ("B", "K"), self.dtype)
         fingers = pca_to_axis_angle(pca, self.hands_components, self.hands_mean if add_mean else None)
         if global_orient is None:
             global_orient = pca.new_zeros(pca.shape[0], 3)
-        _check("global_orient", global_orient, (pca.shape[0], 3), self.dtype)
+        check_shape("global_orient", global_orient, (pca.shape[0], 3), self.dtype)
         return torch.cat([global_orient[:, None], fingers], dim=1)
 
 

@@ -12,6 +12,8 @@ from typing import Sequence
 
 import torch
 
+from uvmodel.checks import check_shape
+
 __all__ = [
     "SkinningResult",
     "batch_rodrigues",
@@ -58,8 +60,7 @@ def batch_rodrigues(axis_angle: torch.Tensor) -> torch.Tensor:
     Returns:
         rotmat: (B, 3, 3), same dtype and device.
     """
-    if axis_angle.ndim != 2 or axis_angle.shape[1] != 3:
-        raise ValueError(f"axis_angle: expected shape (B, 3), got {tuple(axis_angle.shape)}")
+    check_shape("axis_angle", axis_angle, ("B", 3))
     theta_sq = (axis_angle * axis_angle).sum(dim=1)
     small = theta_sq < _SMALL_ANGLE_SQ
     safe_sq = torch.where(small, torch.ones_like(theta_sq), theta_sq)

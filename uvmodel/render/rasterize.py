@@ -6,6 +6,8 @@ from dataclasses import dataclass
 
 import torch
 
+from uvmodel.checks import FLOAT, check_shape
+
 __all__ = ["Fragments", "interpolate", "project", "rasterize"]
 
 # Candidate pixels (triangle, pixel pairs) tested at once: bounds the peak memory of one chunk.
@@ -32,21 +34,10 @@ class Fragments:
         return self.tri_id >= 0
 
 
-def _check_shape(name: str, value: torch.Tensor, shape: tuple) -> None:
-    """Raise ValueError unless ``value`` is a tensor whose shape matches ``shape`` (str = any size)."""
-    if not isinstance(value, torch.Tensor):
-        raise ValueError(f"{name}: expected a torch.Tensor, got {type(value).__name__}")
-    if value.ndim != len(shape) or any(isinstance(s, int) and s != a for s, a in zip(shape, value.shape)):
-        wanted = "(" + ", ".join(str(s) for s in shape) + ")"
-        raise ValueError(f"{name}: expected shape {wanted}, got {tuple(value.shape)}")
-
-
 def _check_inputs(verts, faces, K, image_size) -> tuple[int, int]:
-    _check_shape("verts", verts, ("B", "V", 3))
-    _check_shape("faces", faces, ("F", 3))
-    _check_shape("K", K, (verts.shape[0], 3, 3))
-    if not verts.is_floating_point():
-        raise ValueError(f"verts: expected a float dtype, got {verts.dtype}")
+    check_shape("verts", verts, ("B", "V", 3), FLOAT)
+    check_shape("faces", faces, ("F", 3))
+    check_shape("K", K, (verts.shape[0], 3, 3))
     if faces.dtype not in (torch.int32, torch.int64):
         raise ValueError(f"faces: expected dtype int32 or int64, got {faces.dtype}")
     if faces.numel() and (int(faces.min()) < 0 or int(faces.max()) >= verts.shape[1]):
@@ -206,8 +197,8 @@ def interpolate(attr: torch.Tensor, faces: torch.Tensor, fragments: Fragments) -
     Returns:
         (B, H, W, C) float, zero on background.
     """
-    _check_shape("attr", attr, (fragments.tri_id.shape[0], "V", "C"))
-    _check_shape("faces", faces, ("F", 3))
+    check_shape("attr", attr, (fragments.tri_id.shape[0], "V", "C"))
+    check_shape("faces", faces, ("F", 3))
     B, H, W = fragments.tri_id.shape
     # Only visible pixels are gathered: a hand or object covers a small part of a typical image.
     b, i, j = torch.nonzero(fragments.mask, as_tuple=True)

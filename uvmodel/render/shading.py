@@ -7,7 +7,8 @@ from dataclasses import dataclass
 import torch
 import torch.nn.functional as nnf
 
-from uvmodel.render.rasterize import Fragments, _check_shape, interpolate, rasterize
+from uvmodel.checks import check_shape
+from uvmodel.render.rasterize import Fragments, interpolate, rasterize
 
 __all__ = ["RenderOutput", "render_mesh", "shade_lambert", "silhouette", "texture", "vertex_normals"]
 
@@ -41,10 +42,10 @@ def texture(tex: torch.Tensor, uv: torch.Tensor, mask: torch.Tensor | None = Non
     Returns:
         (B, C, H, W) float.
     """
-    _check_shape("tex", tex, ("B", "C", "Ht", "Wt"))
-    _check_shape("uv", uv, (tex.shape[0], "H", "W", 2))
+    check_shape("tex", tex, ("B", "C", "Ht", "Wt"))
+    check_shape("uv", uv, (tex.shape[0], "H", "W", 2))
     if mask is not None:
-        _check_shape("mask", mask, uv.shape[:3])
+        check_shape("mask", mask, uv.shape[:3])
     grid = torch.stack([uv[..., 0] * 2 - 1, (1 - uv[..., 1]) * 2 - 1], dim=-1).to(tex.dtype)
     out = nnf.grid_sample(tex, grid, mode="bilinear", padding_mode="border", align_corners=False)
     if mask is not None:
@@ -67,8 +68,8 @@ def vertex_normals(verts: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
     Returns:
         (B, V, 3) float, unit length (zero for vertices in no face).
     """
-    _check_shape("verts", verts, ("B", "V", 3))
-    _check_shape("faces", faces, ("F", 3))
+    check_shape("verts", verts, ("B", "V", 3))
+    check_shape("faces", faces, ("F", 3))
     faces = faces.long()
     tri = verts[:, faces]
     face_n = torch.linalg.cross(tri[:, :, 1] - tri[:, :, 0], tri[:, :, 2] - tri[:, :, 0], dim=-1)
@@ -92,9 +93,9 @@ def shade_lambert(normals: torch.Tensor, light_dir: torch.Tensor, albedo: torch.
     Returns:
         (B, H, W, C) float.
     """
-    _check_shape("normals", normals, ("B", "H", "W", 3))
-    _check_shape("light_dir", light_dir, (normals.shape[0], 3))
-    _check_shape("albedo", albedo, (*normals.shape[:3], "C"))
+    check_shape("normals", normals, ("B", "H", "W", 3))
+    check_shape("light_dir", light_dir, (normals.shape[0], 3))
+    check_shape("albedo", albedo, (*normals.shape[:3], "C"))
     if not 0.0 <= ambient <= 1.0:
         raise ValueError(f"ambient: expected a value in [0, 1], got {ambient}")
     n = nnf.normalize(normals, dim=-1, eps=1e-12)
@@ -124,7 +125,7 @@ def render_mesh(verts: torch.Tensor, faces: torch.Tensor, K: torch.Tensor, image
     B = verts.shape[0]
     if vertex_colors is None:
         vertex_colors = torch.full_like(verts, DEFAULT_COLOR)
-    _check_shape("vertex_colors", vertex_colors, (B, verts.shape[1], 3))
+    check_shape("vertex_colors", vertex_colors, (B, verts.shape[1], 3))
     if light_dir is None:
         light_dir = verts.new_tensor([0.0, 0.0, -1.0]).expand(B, 3)
     normals = interpolate(vertex_normals(verts, faces), faces, fragments)

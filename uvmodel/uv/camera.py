@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import torch
 
-from uvmodel.checks import check_shape as _check
+from uvmodel.checks import check_shape
 
 __all__ = ["UVDConfig", "estimate_root_depth", "uvd_to_xyz", "xyz_to_uvd"]
 
@@ -27,10 +27,10 @@ class UVDConfig:
 
 
 def _check_common(points, K, image_size, root_depth, points_name):
-    _check(points_name, points, ("B", "N", 3))
+    check_shape(points_name, points, ("B", "N", 3))
     B = points.shape[0]
-    _check("K", K, (B, 3, 3))
-    _check("root_depth", root_depth, (B,))
+    check_shape("K", K, (B, 3, 3))
+    check_shape("root_depth", root_depth, (B,))
     if len(image_size) != 2 or min(int(s) for s in image_size) <= 0:
         raise ValueError(f"image_size: expected (H, W) with H, W > 0, got {tuple(image_size)}")
     return int(image_size[0]), int(image_size[1])
@@ -110,8 +110,8 @@ def estimate_root_depth(uvd: torch.Tensor, K: torch.Tensor, image_size: tuple[in
     Returns:
         (B,) metres.
     """
-    _check("edges", edges, ("E", 2))
-    _check("rest_length_sq", rest_length_sq, (uvd.shape[0],))
+    check_shape("edges", edges, ("E", 2))
+    check_shape("rest_length_sq", rest_length_sq, (uvd.shape[0],))
     ones = uvd.new_ones(uvd.shape[0])
     # With root depth 0 and depth scale folded in, T^-1 gives a_i dz_i; with d = 0, z = 1 gives a_i.
     flat = torch.cat([uvd[..., :2], torch.zeros_like(uvd[..., 2:])], dim=-1)

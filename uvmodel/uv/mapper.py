@@ -13,7 +13,7 @@ import torch
 
 from graspeval import paths
 from graspeval.assets.hands import HandModelData
-from uvmodel.checks import check_shape
+from uvmodel.checks import FLOAT, check_shape
 from uvmodel.uv import stencil
 from uvmodel.uv.generated_atlas import atlas_hash, uv_hand_model, with_generated_atlas
 
@@ -146,13 +146,6 @@ def _load_or_build(key: str, cache_dir: str | None, vt_b: bytes, ft_b: bytes, fa
     return atlas
 
 
-def _check(name: str, value: torch.Tensor, shape: tuple) -> None:
-    """Raise ValueError unless ``value`` is a float tensor matching ``shape`` (str entries = any size)."""
-    check_shape(name, value, shape)
-    if not value.is_floating_point():
-        raise ValueError(f"{name}: expected a float dtype, got {value.dtype}")
-
-
 class UVMapper(torch.nn.Module):
     """Per-vertex values to UV maps and back for one hand topology at one resolution.
 
@@ -230,7 +223,7 @@ class UVMapper(torch.nn.Module):
         Returns:
             (B, C, R, R), same dtype; 0 on texels outside the atlas (``~mask``).
         """
-        _check("values", values, ("B", self.n_verts, "C"))
+        check_shape("values", values, ("B", self.n_verts, "C"), FLOAT)
         B, _, C = values.shape
         R = self.resolution
         picked = values[:, self.texel_corners]  # (B, N, 3, C)
@@ -256,7 +249,7 @@ class UVMapper(torch.nn.Module):
             (B, C, T).
         """
         R = self.resolution
-        _check("maps", maps, ("B", "C", R, R))
+        check_shape("maps", maps, ("B", "C", R, R), FLOAT)
         flat = maps.flatten(2)
         return (flat[:, :, self.sample_src] * self.sample_weight.to(maps.dtype)).sum(dim=-1)
 
@@ -270,7 +263,7 @@ class UVMapper(torch.nn.Module):
             (B, V, C), same dtype; linear (so differentiable) in ``maps``.
         """
         R = self.resolution
-        _check("maps", maps, ("B", "C", R, R))
+        check_shape("maps", maps, ("B", "C", R, R), FLOAT)
         B, C = maps.shape[:2]
         matrix = torch.sparse_coo_tensor(self.stencil_index, self.stencil_weight.to(maps.dtype),
                                          (self.n_verts, R * R), is_coalesced=True,

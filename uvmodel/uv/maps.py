@@ -8,7 +8,7 @@ import numpy as np
 import torch
 import torch.nn.functional as nnf
 
-from uvmodel.checks import check_shape as _check
+from uvmodel.checks import check_shape
 from uvmodel.uv.camera import UVDConfig, uvd_to_xyz, xyz_to_uvd
 from uvmodel.uv.mapper import UVMapper
 
@@ -87,7 +87,7 @@ def contact_map(mapper: UVMapper, contact: torch.Tensor) -> torch.Tensor:
     """
     if not isinstance(contact, torch.Tensor) or contact.dtype != torch.bool:
         raise ValueError(f"contact: expected a bool torch.Tensor, got {getattr(contact, 'dtype', type(contact))}")
-    _check("contact", contact, ("B", mapper.n_verts))
+    check_shape("contact", contact, ("B", mapper.n_verts))
     filled = contact[:, mapper.faces].all(dim=2)  # (B, F)
     index = mapper.face_index.clamp(min=0)
     return (filled[:, index] & mapper.mask).to(torch.get_default_dtype())
@@ -103,7 +103,7 @@ def contact_from_map(mapper: UVMapper, m_con: torch.Tensor, threshold: float = 0
     Returns:
         (B, V) bool.
     """
-    _check("m_con", m_con, ("B", mapper.resolution, mapper.resolution))
+    check_shape("m_con", m_con, ("B", mapper.resolution, mapper.resolution))
     return mapper.map_to_mesh(m_con[:, None])[..., 0] >= threshold
 
 
@@ -136,7 +136,7 @@ def _texel_visibility(mapper, verts, K, image_size, occluders, config):
     scene_v, scene_f = verts, faces
     if occluders is not None:
         occ_v, occ_f = occluders
-        _check("occluder verts", occ_v, (verts.shape[0], "Vo", 3))
+        check_shape("occluder verts", occ_v, (verts.shape[0], "Vo", 3))
         scene_v = torch.cat([verts, occ_v.to(verts.dtype)], dim=1)
         scene_f = torch.cat([faces, occ_f.long() + verts.shape[1]])
     frags = rasterize(scene_v.detach(), scene_f, K.detach(), image_size)
@@ -181,9 +181,9 @@ def texture_map(mapper: UVMapper, image: torch.Tensor, verts: torch.Tensor, K: t
     Returns:
         TextureMap; the texture is differentiable in ``image``.
     """
-    _check("image", image, ("B", 3, "H", "W"))
-    _check("verts", verts, (image.shape[0], mapper.n_verts, 3))
-    _check("K", K, (image.shape[0], 3, 3))
+    check_shape("image", image, ("B", 3, "H", "W"))
+    check_shape("verts", verts, (image.shape[0], mapper.n_verts, 3))
+    check_shape("K", K, (image.shape[0], 3, 3))
     H, W = image.shape[2:]
     visible, px = _texel_visibility(mapper, verts, K, (H, W), occluders, config)
     grid = torch.stack([2 * px[..., 0] / W - 1, 2 * px[..., 1] / H - 1], dim=-1).to(image.dtype)

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import torch
 
-from uvmodel.checks import check_shape as _check
+from uvmodel.checks import check_shape
 from uvmodel.uv.camera import UVDConfig
 from uvmodel.uv.maps import mesh_from_coordinate_map
 from uvmodel.uv.mapper import UVMapper
@@ -43,8 +43,8 @@ def render_textured(mapper: UVMapper, verts: torch.Tensor, texture: torch.Tensor
     from uvmodel.render import interpolate, rasterize
     from uvmodel.render import texture as lookup
 
-    _check("verts", verts, ("B", mapper.n_verts, 3))
-    _check("texture", texture, (verts.shape[0], 3, "R", "R"))
+    check_shape("verts", verts, ("B", mapper.n_verts, 3))
+    check_shape("texture", texture, (verts.shape[0], 3, "R", "R"))
     frags = rasterize(verts, mapper.faces, K, image_size)
     B = verts.shape[0]
     uv = interpolate(mapper.vt.to(verts.dtype).expand(B, -1, -1), mapper.ft, frags)  # (B, H, W, 2)
@@ -70,7 +70,7 @@ def texture_loss_inputs(mapper: UVMapper, P: torch.Tensor, texture: torch.Tensor
     """
     from uvmodel.render import rasterize, silhouette
 
-    _check("image", image, ("B", 3, "H", "W"))
+    check_shape("image", image, ("B", 3, "H", "W"))
     size = tuple(image.shape[2:])
     verts = mesh_from_coordinate_map(mapper, P, K, size, root_depth, config)
     rendered = render_textured(mapper, verts, texture, K, size)
