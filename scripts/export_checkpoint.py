@@ -12,7 +12,7 @@ from pathlib import Path
 import torch
 
 from graspeval.files import sha256_file
-from uvmodel.train.checkpoint import load_checkpoint, save_checkpoint
+from uvmodel.checkpoint import load_checkpoint, save_checkpoint
 
 
 def main(src: str, dst: str) -> None:

@@ -220,7 +220,7 @@ def train_rgb2uv(
                                            "belong to (HO3D: YCB-Video models; DexYCB: default ROOT/models)."),
 ) -> None:
     """Train RGB2UV (U-Net: UV coordinate map, contact mask, texture) on synthetic data or FreiHAND / HO3D / DexYCB."""
-    from uvmodel.train.checkpoint import CheckpointError
+    from uvmodel.checkpoint import CheckpointError
     from uvmodel.train.commands import run_train_rgb2uv
 
     real = ("freihand", "ho3d", "dexycb")
@@ -260,7 +260,7 @@ def train_rgb2uv(
 
 def _train_vae(kind: str, data: Path, maps: Optional[Path], val: Optional[Path], val_maps: Optional[Path], out: Path,
                preset: str, epochs, batch_size, lr, device, seed, workers, noise, pene_region) -> None:
-    from uvmodel.train.checkpoint import CheckpointError
+    from uvmodel.checkpoint import CheckpointError
     from uvmodel.train.commands import run_train_vae
 
     for name, folder in (("--data", data), ("--val", val)):
@@ -343,7 +343,7 @@ def train_manocnn(
 ) -> None:
     """Train MANO CNN (the parametric baseline): hand layer parameters (6D rotations, shape, wrist) from the crop."""
     from graspeval.assets.hands import KNOWN_HAND_MODELS
-    from uvmodel.train.checkpoint import CheckpointError
+    from uvmodel.checkpoint import CheckpointError
     from uvmodel.train.commands import run_train_manocnn
 
     for name, folder in (("--data", data), ("--val", val)):
@@ -388,7 +388,7 @@ def refine(
     """Refine hands in GraspVAE's latent space against the known object (Hand Only: decode without optimising)."""
     from graspeval.io.schema import SchemaError
     from uvmodel.infer.refine import RefineConfig, run_refine
-    from uvmodel.train.checkpoint import CheckpointError
+    from uvmodel.checkpoint import CheckpointError
 
     if not (data / "index.json").is_file():
         _fail(f"--data: {str(data)!r} is not a dataset folder (no index.json)")
@@ -429,7 +429,7 @@ def sweep(
     from graspeval.runner.store import StoreMismatchError
     from uvmodel.infer.refine import RefineConfig
     from uvmodel.infer.sweep import SweepError, gate_text, parse_grid, parse_setting, run_sweep
-    from uvmodel.train.checkpoint import CheckpointError
+    from uvmodel.checkpoint import CheckpointError
 
     if not (data / "index.json").is_file():
         _fail(f"--data: {str(data)!r} is not a dataset folder (no index.json)")
@@ -513,7 +513,7 @@ def predict(
     `graspeval evaluate` scores."""
     from graspeval.io.schema import SchemaError
     from uvmodel.infer.predict import run_predict
-    from uvmodel.train.checkpoint import CheckpointError
+    from uvmodel.checkpoint import CheckpointError
 
     if not (data / "index.json").is_file():
         _fail(f"--data: {str(data)!r} is not a dataset folder (no index.json)")
@@ -562,7 +562,7 @@ def benchmark(
     from graspeval.report.compare import RunMismatchError
     from graspeval.runner.store import StoreMismatchError
     from uvmodel.infer.benchmark import TABLE_REFINE, BenchmarkConfig, BenchmarkError, run_benchmark
-    from uvmodel.train.checkpoint import CheckpointError
+    from uvmodel.checkpoint import CheckpointError
 
     if models is not None and not models.is_dir():
         _fail(f"--models: {str(models)!r} is not a folder")

@@ -16,7 +16,7 @@ import torch
 from scipy.spatial.transform import Rotation
 
 from uvmodel.nets.manocnn import MANOCNN, MANOCNNConfig, MANOCNNOutput, hand_from_params, rot6d_to_rotmat
-from uvmodel.train.checkpoint import load_checkpoint
+from uvmodel.checkpoint import load_checkpoint
 from uvmodel.hand.layer import hand_layer_for
 from uvmodel.train.commands import rgb2uv_datasets
 from uvmodel.train.loop import TrainingInterrupted, train

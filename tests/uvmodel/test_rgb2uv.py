@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from uvmodel.nets.rgb2uv import RGB2UV, RGB2UVConfig, load_backbone_weights
-from uvmodel.train.checkpoint import CheckpointError
+from uvmodel.checkpoint import CheckpointError
 
 
 @pytest.mark.parametrize("backbone,S,R", [("resnet18", 64, 32), ("resnet18", 64, 64), ("resnet34", 64, 16),
@@ -112,7 +112,7 @@ def test_python_entry_point_on_full_images(tmp_path):
     from PIL import Image
 
     from uvmodel.infer.predict import predict_dataset
-    from uvmodel.train.checkpoint import save_checkpoint
+    from uvmodel.checkpoint import save_checkpoint
     from uvmodel.uv import DataConfig, HandObjectDataset, SynthReader
 
     torch.manual_seed(0)

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 import torch
 
-from uvmodel.train.checkpoint import CheckpointError, load_checkpoint
+from uvmodel.checkpoint import CheckpointError, load_checkpoint
 from uvmodel.train.commands import rgb2uv_datasets
 from uvmodel.train.loop import TrainingInterrupted, lr_at, train
 from uvmodel.train.presets import rgb2uv_preset

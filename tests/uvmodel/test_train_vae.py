@@ -13,7 +13,7 @@ import pytest
 import torch
 
 from tiny_maps import write_tiny_maps
-from uvmodel.train.checkpoint import CheckpointError, load_checkpoint
+from uvmodel.checkpoint import CheckpointError, load_checkpoint
 from uvmodel.train.commands import run_train_vae
 from uvmodel.train.loop import TrainingInterrupted
 

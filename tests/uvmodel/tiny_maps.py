@@ -15,7 +15,7 @@ def write_tiny_maps(folder: Path, n: int) -> Path:
     """folder/maps.npz (and folder/p.npz, the predictions) of the first ``n`` demo samples; returns the maps file."""
     from uvmodel.infer.predict import load_rgb2uv, predict_dataset, write_prediction
     from uvmodel.nets.rgb2uv import RGB2UV
-    from uvmodel.train.checkpoint import save_checkpoint
+    from uvmodel.checkpoint import save_checkpoint
     from uvmodel.train.presets import rgb2uv_preset
     from uvmodel.uv import DataConfig, HandObjectDataset, SynthReader
 

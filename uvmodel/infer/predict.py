@@ -40,7 +40,7 @@ def load_rgb2uv(path: str | Path, device: str = "cpu"):
     """(model in eval mode, its checkpoint dict) from an RGB2UV checkpoint (weights only; float16 weights
     are read back as float32)."""
     from uvmodel.nets.rgb2uv import RGB2UV, RGB2UVConfig
-    from uvmodel.train.checkpoint import load_checkpoint, model_from_checkpoint
+    from uvmodel.checkpoint import load_checkpoint, model_from_checkpoint
 
     ckpt = load_checkpoint(path, "rgb2uv")
     model = model_from_checkpoint(ckpt, path, RGB2UVConfig, RGB2UV, "RGB2UV")
@@ -180,7 +180,7 @@ def run_predict(checkpoint: Path, data: Path, out: Path, maps: Path | None, root
     A MANO CNN checkpoint goes to ``uvmodel.infer.predict_manocnn`` (no maps: it predicts parameters)."""
     from rich.progress import Progress
 
-    from uvmodel.train.checkpoint import load_checkpoint
+    from uvmodel.checkpoint import load_checkpoint
 
     if load_checkpoint(checkpoint).get("kind") == "manocnn":
         from uvmodel.infer.predict_manocnn import run_predict_manocnn

@@ -19,7 +19,7 @@ def load_manocnn(path: str | Path, device: str = "cpu", mano_dir: Path | None = 
     float16 weights read back as float32). The layer is the one it was trained with (a mano-* layer needs
     the user's files: ``mano_dir`` or UVGRASP_MANO_DIR)."""
     from uvmodel.nets.manocnn import MANOCNN, MANOCNNConfig
-    from uvmodel.train.checkpoint import CheckpointError, load_checkpoint, model_from_checkpoint
+    from uvmodel.checkpoint import CheckpointError, load_checkpoint, model_from_checkpoint
     from uvmodel.hand.layer import hand_layer_for
 
     ckpt = load_checkpoint(path, "manocnn")

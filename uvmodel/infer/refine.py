@@ -67,7 +67,7 @@ class RefineResult:
 def load_vae(path, device: str = "cpu"):
     """(model in eval mode, task, checkpoint) of a GraspVAE or Hand Only checkpoint (weights only)."""
     from uvmodel.nets.graspvae import GraspVAE, GraspVAEConfig
-    from uvmodel.train.checkpoint import CheckpointError, load_checkpoint, model_from_checkpoint
+    from uvmodel.checkpoint import CheckpointError, load_checkpoint, model_from_checkpoint
     from uvmodel.train.graspvae_task import VAETask
 
     ckpt = load_checkpoint(path)

@@ -237,7 +237,7 @@ def load_backbone_weights(model: RGB2UV, path) -> list[str]:
     Returns the keys of the file that were not used (the classifier ``fc.*``). Raises ValueError when the
     file is not a state dict of the configured backbone.
     """
-    from uvmodel.train.checkpoint import load_weights_only
+    from uvmodel.checkpoint import load_weights_only
 
     state = load_weights_only(path)
     if not isinstance(state, dict) or not all(isinstance(v, torch.Tensor) for v in state.values()):

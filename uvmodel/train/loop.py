@@ -14,7 +14,7 @@ from typing import Callable, Protocol
 import numpy as np
 import torch
 
-from uvmodel.train.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from uvmodel.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 
 __all__ = ["RunSummary", "Task", "TrainConfig", "TrainingInterrupted", "lr_at", "train"]
 

@@ -62,7 +62,7 @@ class RGB2UVTask:
         if self.backbone_weights is not None:
             load_backbone_weights(model, self.backbone_weights)
         if self.init is not None:
-            from uvmodel.train.checkpoint import load_checkpoint, model_from_checkpoint
+            from uvmodel.checkpoint import load_checkpoint, model_from_checkpoint
 
             start = model_from_checkpoint(load_checkpoint(self.init, "rgb2uv"), self.init, RGB2UVConfig, RGB2UV,
                                           "RGB2UV")
