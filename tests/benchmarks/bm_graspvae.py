@@ -33,9 +33,9 @@ def _median_seconds(fn, repeats: int = REPEATS) -> float:
 
 def _demo_batch(task, model):
     from uvmodel.infer.predict import load_rgb2uv, predict_dataset, write_prediction
-    from uvmodel.train.commands import load_maps
     from uvmodel.train.graspvae_task import VAEDataset
     from uvmodel.uv import DataConfig, HandObjectDataset, SynthReader
+    from uvmodel.uv.maps_file import load_maps
 
     rgb, _ = load_rgb2uv(MODELS / "rgb2uv_cpu.pt")
     with tempfile.TemporaryDirectory() as tmp:

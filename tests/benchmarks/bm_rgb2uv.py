@@ -9,7 +9,7 @@ import time
 import numpy as np
 import torch
 
-from uvmodel.infer.decode import object_hint
+from uvmodel.uv.decode import object_hint
 from uvmodel.train.commands import rgb2uv_datasets
 from uvmodel.train.presets import rgb2uv_preset
 from uvmodel.train.rgb2uv_task import RGB2UVTask, LossWeights

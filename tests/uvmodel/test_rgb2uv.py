@@ -59,7 +59,7 @@ def test_backbone_weights_from_a_local_file(tmp_path):
 def test_decode_of_exact_maps_gives_the_mesh_back():
     """T^-1 of the ground-truth P (what a perfect network predicts) with the true wrist depth is the mesh,
     to the UV representation's round-trip error at R = 64 (0.57 mm mean in reports/benchmarks.md)."""
-    from uvmodel.infer.decode import decode_hand
+    from uvmodel.uv.decode import decode_hand
     from uvmodel.uv import DataConfig, HandObjectDataset, SynthReader
 
     ds = HandObjectDataset(SynthReader("assets/demo"), DataConfig(image_size=64, uv_resolution=64,
@@ -107,11 +107,11 @@ def test_checkpoint_that_would_run_code_is_refused(tmp_path):
 
 
 def test_python_entry_point_on_full_images(tmp_path):
-    """RGB2UV.from_checkpoint + predict on a full demo image with K and the object's pose: the crop it makes
+    """load_rgb2uv + predict_images on a full demo image with K and the object's pose: the crop it makes
     equals the dataset's (same hand box), so the mesh equals `uvmodel predict`'s for that sample."""
     from PIL import Image
 
-    from uvmodel.infer.predict import predict_dataset
+    from uvmodel.infer.predict import load_rgb2uv, predict_dataset, predict_images
     from uvmodel.checkpoint import save_checkpoint
     from uvmodel.uv import DataConfig, HandObjectDataset, SynthReader
 
@@ -121,18 +121,18 @@ def test_python_entry_point_on_full_images(tmp_path):
     from dataclasses import asdict
 
     save_checkpoint(tmp_path / "m.pt", kind="rgb2uv", config={"task": {"net": asdict(cfg)}}, model=net.state_dict())
-    model = RGB2UV.from_checkpoint(tmp_path / "m.pt")
+    model, _ = load_rgb2uv(tmp_path / "m.pt")
     reader = SynthReader("assets/demo")
     raw = reader.read(4)
     with np.load("assets/demo/labels/000004.npz") as lab:
         px = lab["hand_verts"] @ lab["K"].T
     px = px[:, :2] / px[:, 2:]
     box = np.array([[*px.min(0), *px.max(0)]])
-    out = model.predict(np.asarray(Image.open("assets/demo/images/000004.jpg"))[None], raw.K[None],
-                        [raw.object_id], raw.object_pose[None], hand_box=box)
+    out = predict_images(model, np.asarray(Image.open("assets/demo/images/000004.jpg"))[None], raw.K[None],
+                         [raw.object_id], raw.object_pose[None], hand_box=box)
     assert out.verts.shape == (1, 1646, 3) and out.joints.shape == (1, 21, 3) and out.contact.shape == (1, 1646)
     ds = HandObjectDataset(reader, DataConfig(image_size=64, uv_resolution=16, texture_target=False))
     _, _, _, ref = predict_dataset(model, ds, "object", indices=[4])
     assert np.allclose(out.verts, ref.verts, atol=2e-3)  # crops differ only by the box rule's rounding
     with pytest.raises(ValueError, match="expected K"):
-        model.predict(np.zeros((1, 64, 64, 3), np.uint8), np.eye(3)[None], ["x", "y"], np.eye(4)[None])
+        predict_images(model, np.zeros((1, 64, 64, 3), np.uint8), np.eye(3)[None], ["x", "y"], np.eye(4)[None])

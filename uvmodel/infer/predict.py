@@ -10,10 +10,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from uvmodel.infer.decode import decode_hand, object_hint
+from uvmodel.uv.decode import decode_batch
 
-__all__ = ["Prediction", "decode_batch", "load_rgb2uv", "predict_dataset", "predict_images", "run_predict",
-           "write_prediction"]
+__all__ = ["Prediction", "load_rgb2uv", "predict_dataset", "predict_images", "run_predict", "write_prediction"]
 
 
 @dataclass
@@ -45,19 +44,6 @@ def load_rgb2uv(path: str | Path, device: str = "cpu"):
     ckpt = load_checkpoint(path, "rgb2uv")
     model = model_from_checkpoint(ckpt, path, RGB2UVConfig, RGB2UV, "RGB2UV")
     return model.to(device).eval(), ckpt
-
-
-def decode_batch(model, mapper, topology, image, K, centre, root: str, gt_root) -> dict[str, np.ndarray]:
-    """RGB2UV on one batch of crops, decoded: numpy verts (B, V, 3) and joints (B, 21, 3) float64 metres, contact
-    (B, V) bool, root_depth (B,), uv, contact_prob, texture maps and K_crop (see ``Prediction``)."""
-    S = model.config.image_size
-    out = model(image, object_hint(centre, K, S))
-    hand = decode_hand(mapper, out.uv, out.contact_logits, out.root_offset, K, S, root, centre, gt_root)
-    verts = hand.verts.double().cpu().numpy()
-    return {"verts": verts, "joints": topology.joints_from_vertices(verts), "contact": hand.contact.cpu().numpy(),
-            "root_depth": hand.root_depth.cpu().numpy(), "uv": out.uv.cpu().numpy(),
-            "contact_prob": torch.sigmoid(out.contact_logits).cpu().numpy(), "texture": out.texture.cpu().numpy(),
-            "K_crop": K.cpu().numpy()}
 
 
 def _stack(parts: list[dict], S: int) -> Prediction:

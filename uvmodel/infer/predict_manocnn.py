@@ -43,7 +43,7 @@ def predict_manocnn_dataset(model, layer, dataset, root: str, batch_size: int = 
 
     Returns (sample ids, object ids, object poses (N, 4, 4), verts (N, V, 3), joints (N, 21, 3)), float32 metres.
     """
-    from uvmodel.infer.decode import object_hint
+    from uvmodel.uv.decode import object_hint
     from uvmodel.nets.manocnn import hand_from_params
 
     if dataset.config.augment is not None:

@@ -164,9 +164,9 @@ def run_refine(vae: Path, maps: Path, data: Path, out: Path, config: RefineConfi
 
     from graspeval.files import sha256_file
     from graspeval.io.schema import write_hand_set
-    from uvmodel.train.commands import load_maps
     from uvmodel.train.graspvae_task import VAEDataset
     from uvmodel.uv import SynthReader
+    from uvmodel.uv.maps_file import load_maps
 
     torch.manual_seed(config.seed)
     model, task, ckpt = load_vae(vae, device)

@@ -132,7 +132,7 @@ class MANOCNN(nn.Module):
         Args:
             image: (B, 3, S, S) float in [0, 1], S = ``config.image_size``, RGB.
             object_uvd: (B, 3) float, the given object centre: normalised (u, v) in the crop and its depth in
-                metres (``uvmodel.infer.decode.object_hint``, what RGB2UV is told).
+                metres (``uvmodel.uv.decode.object_hint``, what RGB2UV is told).
         """
         S, n_s = self.config.image_size, self.config.n_shape
         check_shape("image", image, ("B", 3, S, S))

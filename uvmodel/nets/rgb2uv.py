@@ -214,23 +214,6 @@ class RGB2UV(nn.Module):
                             texture=torch.sigmoid(self.texture_head(x)), root_offset=root)
 
 
-    @classmethod
-    def from_checkpoint(cls, path, device: str = "cpu") -> "RGB2UV":
-        """The network of a checkpoint (``uvmodel train rgb2uv``'s best.pt / last.pt, or assets/models/), in
-        eval mode; read with ``torch.load(weights_only=True)``."""
-        from uvmodel.infer.predict import load_rgb2uv
-
-        return load_rgb2uv(path, device)[0]
-
-    def predict(self, images, K, object_id, object_pose, hand_box=None, root_depth=None, objects_dir=None):
-        """Hand meshes, joints and contact from a user's images; see ``uvmodel.infer.predict.predict_images``
-        (images (B, H, W, 3) uint8, K (B, 3, 3) pixels, B object ids, object_pose (B, 4, 4) model -> camera)."""
-        from uvmodel.infer.predict import predict_images
-
-        return predict_images(self, images, K, list(object_id), object_pose, hand_box, root_depth,
-                              objects_dir=objects_dir)
-
-
 def load_backbone_weights(model: RGB2UV, path) -> list[str]:
     """Load a torchvision ResNet state dict (a local file, read with ``weights_only=True``) into the encoder.
 

@@ -7,7 +7,7 @@ import shlex
 import sys
 from pathlib import Path
 
-__all__ = ["load_maps", "reader_datasets", "real_readers", "run_train_manocnn", "run_train_rgb2uv", "run_train_vae",
+__all__ = ["reader_datasets", "real_readers", "run_train_manocnn", "run_train_rgb2uv", "run_train_vae",
            "rgb2uv_datasets", "vae_datasets"]
 
 
@@ -97,19 +97,6 @@ def run_train_rgb2uv(data: Path, val: Path | None, out: Path, preset: str, *, ep
                  stop_after_steps=stop_after_steps)
 
 
-def load_maps(path: Path | None) -> dict | None:
-    """The arrays of a ``uvmodel predict --save-maps`` file (numpy, no pickles), or None."""
-    import numpy as np
-
-    if path is None:
-        return None
-    with np.load(path, allow_pickle=False) as data:
-        missing = [k for k in ("sample_id", "uv", "contact_prob", "root_depth", "image_size") if k not in data.files]
-        if missing:
-            raise ValueError(f"{path}: not a `uvmodel predict --save-maps` file (missing {', '.join(missing)})")
-        return {k: data[k] for k in data.files}
-
-
 def vae_datasets(preset, data: Path, maps: Path | None, val: Path | None, val_maps: Path | None, noise: float,
                  seed: int, mapper):
     """(train, val) VAEDatasets; val None: the first 32 training samples (a smoke check)."""
@@ -117,6 +104,7 @@ def vae_datasets(preset, data: Path, maps: Path | None, val: Path | None, val_ma
 
     from uvmodel.train.graspvae_task import VAEDataset
     from uvmodel.uv import SynthReader
+    from uvmodel.uv.maps_file import load_maps
 
     kw = dict(image_size=preset.image_size, noise=noise, n_points=preset.net.object_points, seed=seed,
               with_contact=preset.net.with_contact)

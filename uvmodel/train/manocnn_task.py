@@ -8,7 +8,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 import torch
 
-from uvmodel.infer.decode import object_hint
+from uvmodel.uv.decode import object_hint
 from uvmodel.nets.manocnn import MANOCNN, MANOCNNConfig, hand_from_params
 from uvmodel.train import losses
 

@@ -8,7 +8,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 import torch
 
-from uvmodel.infer.decode import decode_hand, object_hint
+from uvmodel.uv.decode import decode_hand, object_hint
 from uvmodel.nets.rgb2uv import RGB2UV, RGB2UVConfig
 from uvmodel.train import losses
 
@@ -111,7 +111,7 @@ def validate_rgb2uv(model, dataset, mapper, topology, image_size: int, root: str
     mode, with graspeval's metric functions; ``score`` is the root-relative MPJPE in cm."""
     from graspeval.metrics import contact_iou, mpjpe, mpvpe
 
-    from uvmodel.infer.predict import decode_batch
+    from uvmodel.uv.decode import decode_batch
 
     device = next(model.parameters()).device
     mapper = mapper.to(device)

@@ -1,16 +1,18 @@
-"""From RGB2UV's maps to a mesh: the object hint the network sees, the wrist depth by root mode, T^-1, contact."""
+"""From RGB2UV's maps to a mesh: the object hint the network sees, the wrist depth by root mode, T^-1, contact;
+and a whole batch of crops through the network and back to numpy meshes (``decode_batch``)."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 
 from uvmodel.checks import check_shape
 from uvmodel.uv.camera import UVDConfig, uvd_to_xyz
 from uvmodel.uv.maps import contact_from_map
 
-__all__ = ["DecodedHand", "decode_hand", "object_hint"]
+__all__ = ["DecodedHand", "decode_batch", "decode_hand", "object_hint"]
 
 
 def object_hint(object_centre: torch.Tensor, K: torch.Tensor, image_size: int) -> torch.Tensor:
@@ -62,3 +64,23 @@ def decode_hand(mapper, uv: torch.Tensor, contact_logits: torch.Tensor, root_off
     verts = uvd_to_xyz(mapper.map_to_mesh(uv), K, (image_size, image_size), depth, uvd)
     contact = contact_from_map(mapper, torch.sigmoid(contact_logits)[:, 0])
     return DecodedHand(verts, contact, depth)
+
+
+def decode_batch(model, mapper, topology, image, K, centre, root: str, gt_root) -> dict[str, np.ndarray]:
+    """RGB2UV on one batch of crops, decoded: numpy verts (B, V, 3) and joints (B, 21, 3) float64 metres, contact
+    (B, V) bool, root_depth (B,), uv, contact_prob, texture maps and K_crop (see ``uvmodel.infer.predict.Prediction``).
+
+    Args:
+        model: an ``RGB2UV`` (called as ``model(image, object_hint)``). mapper: its topology's ``UVMapper`` at R.
+        topology: the ``graspeval`` hand topology (joints from vertices). image: (B, 3, S, S) crops in [0, 1].
+        K: (B, 3, 3) crop intrinsics, pixels. centre: (B, 3) object centre, metres, crop camera.
+        root, gt_root: as ``decode_hand``.
+    """
+    S = model.config.image_size
+    out = model(image, object_hint(centre, K, S))
+    hand = decode_hand(mapper, out.uv, out.contact_logits, out.root_offset, K, S, root, centre, gt_root)
+    verts = hand.verts.double().cpu().numpy()
+    return {"verts": verts, "joints": topology.joints_from_vertices(verts), "contact": hand.contact.cpu().numpy(),
+            "root_depth": hand.root_depth.cpu().numpy(), "uv": out.uv.cpu().numpy(),
+            "contact_prob": torch.sigmoid(out.contact_logits).cpu().numpy(), "texture": out.texture.cpu().numpy(),
+            "K_crop": K.cpu().numpy()}
