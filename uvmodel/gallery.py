@@ -7,10 +7,13 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import torch
+from matplotlib.colors import hsv_to_rgb
 from PIL import Image, ImageDraw, ImageFont
 
 from graspeval.assets.objects import ObjectLibrary, ObjectModel
 from graspeval.report.render import MeshLayer, fit_camera, render
+from uvmodel.hand import POSE_NAMES, HandLayer, named_pose
 
 __all__ = ["GalleryEntry", "write_gallery", "object_picture", "hand_picture"]
 
@@ -41,8 +44,6 @@ def _label(img: np.ndarray, text: str) -> np.ndarray:
 def _part_colors(n: int, seed: int = 0) -> np.ndarray:
     rng = np.random.default_rng(seed)
     hues = (np.arange(n) * 0.618034 + rng.uniform()) % 1.0
-    from matplotlib.colors import hsv_to_rgb
-
     return hsv_to_rgb(np.stack([hues, np.full(n, 0.55), np.full(n, 0.9)], axis=1))
 
 
@@ -125,10 +126,6 @@ def _write_html(out_dir: Path, entries: list[GalleryEntry]) -> Path:
 
 def _posed_hands(model_name: str, mano_dir: Path | None):
     """(pose name, verts (V, 3), joints (21, 3), faces) for every named pose of one model."""
-    import torch
-
-    from uvmodel.hand import POSE_NAMES, HandLayer, named_pose
-
     layer = HandLayer(model_name, mano_dir=mano_dir, dtype=torch.float64)
     poses = torch.as_tensor(np.stack([named_pose(n, layer.data) for n in POSE_NAMES]), dtype=torch.float64)
     with torch.no_grad():

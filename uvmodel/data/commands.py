@@ -6,12 +6,19 @@ import shlex
 import sys
 from pathlib import Path
 
+from rich.progress import Progress
+
+from graspeval.assets.objects import DEXYCB_OBJECT_IDS, ObjectLibrary
+from uvmodel.data.demo import NOISE_LEVELS, write_noisy_predictions
+from uvmodel.data.grasps import GraspSynthConfig
+from uvmodel.data.quality import measure_grasp_quality, write_quality_report
+from uvmodel.data.scene import SceneConfig
+from uvmodel.data.synth import SynthConfig, write_dataset
+
 __all__ = ["run_demo_split", "run_grasp_quality", "run_synth"]
 
 
 def _object_ids(objects: str | None) -> list[str]:
-    from graspeval.assets.objects import DEXYCB_OBJECT_IDS, ObjectLibrary
-
     if objects is None:
         return list(DEXYCB_OBJECT_IDS)
     ids = [o.strip() for o in objects.split(",") if o.strip()]
@@ -28,11 +35,6 @@ def _command_line() -> str:
 
 def run_grasp_quality(out: Path, per_object: int, seed: int, objects: str | None, console) -> Path:
     """Measure the grasp-synthesis quality over ``objects`` and write the report; returns its path."""
-    from rich.progress import Progress
-
-    from uvmodel.data.grasps import GraspSynthConfig
-    from uvmodel.data.quality import measure_grasp_quality, write_quality_report
-
     ids = _object_ids(objects)
     config = GraspSynthConfig()
     with Progress(console=console, transient=True) as bar:
@@ -52,11 +54,6 @@ def run_synth(out: Path, n: int, size: int, seed: int, objects: str | None, imag
     views: cameras per grasp; split: "", "train", "val" or "test" (the grasp seed's offset);
     elevation: radians, the camera pitch range (0 keeps gravity exactly image-down).
     """
-    from rich.progress import Progress
-
-    from uvmodel.data.scene import SceneConfig
-    from uvmodel.data.synth import SynthConfig, write_dataset
-
     config = SynthConfig(n=n, size=size, seed=seed, objects=tuple(_object_ids(objects)), image_format=image_format,
                          views=views, split=split, scene=SceneConfig(elevation_spread=elevation))
     with Progress(console=console, transient=True) as bar:
@@ -67,8 +64,6 @@ def run_synth(out: Path, n: int, size: int, seed: int, objects: str | None, imag
 
 def run_demo_split(out: Path, n: int, size: int, seed: int, console) -> list[Path]:
     """The demo split: a JPEG dataset in ``out`` plus its three noisy predictions; returns the files written."""
-    from uvmodel.data.demo import NOISE_LEVELS, write_noisy_predictions
-
     run_synth(out, n, size, seed, None, "jpg", console)
     return [write_noisy_predictions(out, out / f"pred_{level.name}.npz", level, seed)
             for level in NOISE_LEVELS]

@@ -7,6 +7,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import torch
+
+from graspeval.io.schema import write_hand_set
+from uvmodel.data.synth import HAND_MODEL
+from uvmodel.hand import HandLayer
 
 __all__ = ["NoiseLevel", "NOISE_LEVELS", "noisy_hands", "write_noisy_predictions"]
 
@@ -39,8 +44,6 @@ def noisy_hands(axis_angle: np.ndarray, betas: np.ndarray, transl: np.ndarray, l
     Returns:
         verts (N, V, 3) and joints (N, 21, 3) float32 metres, camera frame.
     """
-    import torch
-
     noisy = axis_angle.astype(np.float64).copy()
     noisy[:, 1:] += rng.normal(0.0, level.joint_std_rad, size=noisy[:, 1:].shape)
     direction = rng.normal(size=transl.shape)
@@ -63,10 +66,6 @@ def write_noisy_predictions(dataset: Path, out: Path, level: NoiseLevel, seed: i
     Contact is predicted as the ground truth's (a perfect contact head) only for the small level;
     the others leave it out.
     """
-    from graspeval.io.schema import write_hand_set
-    from uvmodel.data.synth import HAND_MODEL
-    from uvmodel.hand import HandLayer
-
     dataset = Path(dataset)
     index = json.loads((dataset / "index.json").read_text())
     labels = []

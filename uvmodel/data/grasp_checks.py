@@ -6,7 +6,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from graspeval.geometry.distance import surface_distance
+from graspeval.metrics.penetration import penetration_depth, siv_solid
+from graspeval.physics.config import SimulationError
 from uvmodel.data.hand_regions import PART_NAMES, HandRegions
+from uvmodel.data.synth_sd import SYNTH_SD_RULE, SynthSDSession
 
 __all__ = ["GraspCheck", "SDSimulator", "check_grasps", "gravity_frame"]
 
@@ -45,9 +49,6 @@ def check_grasps(hand_verts: np.ndarray, geometry, regions: HandRegions, contact
     Returns:
         one ``GraspCheck`` per grasp.
     """
-    from graspeval.geometry.distance import surface_distance
-    from graspeval.metrics.penetration import penetration_depth, siv_solid
-
     hand_verts = np.asarray(hand_verts, dtype=np.float64)
     if hand_verts.ndim != 3 or hand_verts.shape[1:] != (len(regions.part), 3):
         raise ValueError(f"hand_verts: expected shape (B, {len(regions.part)}, 3), got {hand_verts.shape}")
@@ -87,8 +88,6 @@ class SDSimulator:
     """
 
     def __init__(self, obj, hand_faces: np.ndarray, rule=None) -> None:
-        from uvmodel.data.synth_sd import SYNTH_SD_RULE, SynthSDSession
-
         self._obj, self._faces = obj, np.asarray(hand_faces)
         self._parts = obj.convex_parts()
         self._com = obj.vertices.mean(axis=0)
@@ -103,8 +102,6 @@ class SDSimulator:
     def sd(self, hand_verts: np.ndarray, gravity: np.ndarray) -> float:
         """SD in metres of a grasp (hand_verts (V, 3) metres, object frame) with gravity (3,) in the
         object frame; NaN when the simulation fails (a typed SimulationError)."""
-        from graspeval.physics.config import SimulationError
-
         rot = gravity_frame(gravity)
         pose = np.eye(4)
         pose[:3, :3] = rot

@@ -4,11 +4,15 @@ reject bad grasps."""
 from __future__ import annotations
 
 import time
+import zlib
 from dataclasses import dataclass
 
 import numpy as np
 import torch
+from scipy.spatial.transform import Rotation
 
+from graspeval.assets.objects import ObjectLibrary
+from graspeval.metrics.penetration import ObjectGeometry
 from uvmodel.data.grasp_checks import GraspCheck, SDSimulator, check_grasps
 from uvmodel.data.hand_regions import HandRegions, PoseBasis, hand_regions, pose_basis
 from uvmodel.data.sdf import (SDFConfig, TorchSDF, hand_candidates, load_or_compute_sdf, object_intrusion, sdf_lookup,
@@ -252,8 +256,6 @@ def _layer_params(layer, basis, regions, batch):
     with torch.no_grad():
         placed = _place(layer, basis, regions, batch)
         pose = basis.axis_angle(batch.flex, batch.spread, batch.thumb)
-        from scipy.spatial.transform import Rotation
-
         rotvec = Rotation.from_matrix(batch.rotation().double().numpy()).as_rotvec()
         pose[:, 0] = torch.as_tensor(rotvec, dtype=pose.dtype)
         unshifted = layer(pose, batch.betas).verts
@@ -284,9 +286,6 @@ def synthesize_grasps(object_id: str, n: int, seed: int, config: GraspSynthConfi
     Returns:
         ``GraspSet`` in the object's model frame.
     """
-    from graspeval.assets.objects import ObjectLibrary
-    from graspeval.metrics.penetration import ObjectGeometry
-
     if n < 1:
         raise ValueError(f"n: expected >= 1, got {n}")
     start = time.perf_counter()
@@ -361,6 +360,4 @@ def _accept(cand: dict, simulator: "SDSimulator", config: GraspSynthConfig) -> b
 
 def _stable_id(text: str) -> int:
     """A process-independent integer for a string (Python's hash() is salted per process)."""
-    import zlib
-
     return zlib.crc32(text.encode())

@@ -9,6 +9,7 @@ import torch
 
 from graspeval.assets.hands import HandModelData
 from uvmodel.hand.poses import FINGER_JOINTS, flexion_axes, named_pose
+from uvmodel.render import vertex_normals
 
 __all__ = ["PART_NAMES", "HandRegions", "PoseBasis", "hand_regions", "pose_basis"]
 
@@ -73,8 +74,6 @@ _THUMB_ROW = FINGER_JOINTS["thumb"][0][0] - 1
 
 
 def _rest_normals(model: HandModelData) -> np.ndarray:
-    from uvmodel.render import vertex_normals
-
     verts = torch.as_tensor(np.array(model.v_template), dtype=torch.float64)[None]
     return vertex_normals(verts, torch.as_tensor(np.array(model.faces_closed)).long())[0].numpy()
 

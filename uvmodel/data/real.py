@@ -17,7 +17,11 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+from PIL import Image
 
+from graspeval import paths
+from graspeval.io.datasets import read_dataset
+from graspeval.io.datasets.convert import objects_folder
 from uvmodel.uv.dataset import RawSample, library_mesh
 from uvmodel.uv.maps import contact_labels
 
@@ -69,8 +73,6 @@ class RealReader:
         return library_mesh(self._objects, object_id)
 
     def read(self, index: int) -> RawSample:
-        from PIL import Image
-
         s = self.split
         path = Path(s.image_path[index])
         if not path.is_file():
@@ -112,10 +114,6 @@ def open_real_reader(dataset: str, root: str | Path, split: str | None = None, m
     Raises:
         ValueError (``graspeval.io.datasets.DatasetError`` among them) naming the file or option.
     """
-    from graspeval import paths
-    from graspeval.io.datasets import read_dataset
-    from graspeval.io.datasets.convert import objects_folder
-
     mano_dir = paths.mano_dir_from_env() if mano_dir is None else mano_dir
     if dataset not in REAL_DATASETS:
         raise ValueError(f"--dataset: expected one of {', '.join(REAL_DATASETS)}, got {dataset!r}")

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from PIL import Image
 from scipy.spatial.transform import Rotation
 
 from uvmodel.render import interpolate, rasterize, shade_lambert, texture, vertex_normals
@@ -54,8 +55,6 @@ class TexturedMesh:
 
 @functools.lru_cache(maxsize=64)
 def _texture_image(path: str) -> torch.Tensor:
-    from PIL import Image
-
     image = np.asarray(Image.open(path).convert("RGB"), dtype=np.float32) / 255.0
     return torch.as_tensor(image).permute(2, 0, 1)[None].contiguous()
 

@@ -11,7 +11,12 @@ from pathlib import Path
 import numpy as np
 import torch
 import torch.nn.functional as nnf
+from scipy import ndimage
+from scipy.spatial import cKDTree
 
+from graspeval.geometry.distance import closest_points_on_triangles
+from graspeval.geometry.inside import contains
+from graspeval.physics.decompose import mesh_hash
 from uvmodel.checks import check_shape
 
 __all__ = ["SDFGrid", "SDFConfig", "compute_sdf_grid", "hand_candidates", "load_or_compute_sdf", "object_intrusion",
@@ -74,11 +79,7 @@ def _unsigned_distance(points: np.ndarray, vertices: np.ndarray, faces: np.ndarr
                        config: SDFConfig, inband_shape: tuple[int, int, int]) -> np.ndarray:
     """Distance (M,) metres: near-exact within ``band_m`` (exact distance to the triangles of the
     nearest surface samples), extended outwards from the band by a Euclidean distance transform."""
-    import trimesh
-    from scipy import ndimage
-    from scipy.spatial import cKDTree
-
-    from graspeval.geometry.distance import closest_points_on_triangles
+    import trimesh  # lazy (0.5 s): only computing a grid or sampling a surface needs it
 
     mesh = trimesh.Trimesh(vertices, faces, process=False)
     samples, tri_of = trimesh.sample.sample_surface(mesh, config.n_surface_samples, seed=0)
@@ -125,8 +126,6 @@ def compute_sdf_grid(vertices: np.ndarray, faces: np.ndarray, config: SDFConfig 
     Returns:
         ``SDFGrid`` (distances in metres, negative inside).
     """
-    from graspeval.geometry.inside import contains
-
     vertices = np.asarray(vertices, dtype=np.float64)
     faces = np.asarray(faces, dtype=np.int64)
     if vertices.ndim != 2 or vertices.shape[1] != 3 or faces.ndim != 2 or faces.shape[1] != 3 or len(faces) == 0:
@@ -148,8 +147,6 @@ def load_or_compute_sdf(vertices: np.ndarray, faces: np.ndarray, config: SDFConf
     cache_dir: default ``sdf_cache_dir()``. A 64^3 grid of a 16k-triangle scan takes some seconds
     to compute and 1 MB to store.
     """
-    from graspeval.physics.decompose import mesh_hash
-
     key = f"{mesh_hash(vertices, faces)[:20]}_r{config.resolution}_p{config.padding_m:g}_b{config.band_m:g}" \
           f"_s{config.n_surface_samples}_k{config.refine_k}"
     folder = cache_dir or sdf_cache_dir()
@@ -201,7 +198,7 @@ def surface_samples(vertices: np.ndarray, faces: np.ndarray, n: int, seed: int) 
     Returns:
         points (n, 3) float64 metres, and the surface area each point stands for, m^2.
     """
-    import trimesh
+    import trimesh  # lazy (0.5 s): only computing a grid or sampling a surface needs it
 
     if n < 1:
         raise ValueError(f"n: expected >= 1, got {n}")
@@ -223,8 +220,6 @@ def hand_candidates(points: torch.Tensor, hand_verts: torch.Tensor, k: int, reac
         pair_b (M,) int64 grasp and pair_p (M,) int64 point of each kept pair; knn (M, k) int64 vertex
         ids, nearest first (a point with fewer than k vertices in reach repeats its nearest).
     """
-    from scipy.spatial import cKDTree
-
     pts = points.detach().double().numpy()
     rows = []
     for b, verts in enumerate(hand_verts.detach().double().numpy()):

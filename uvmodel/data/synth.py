@@ -6,6 +6,9 @@ import json
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+from graspeval.assets.objects import DEXYCB_OBJECT_IDS
+from uvmodel.data.synth_files import write_card, write_gt, write_index
+from uvmodel.data.synth_pool import write_samples_in_pool
 from uvmodel.data.synth_samples import (HAND_MODEL, LABEL_KEYS, SynthConfig, atomic_write, load_assets, load_bank,
                                         make_sample, plan_samples, sample_id, torch_threads)
 
@@ -33,10 +36,6 @@ def write_dataset(out: Path, config: SynthConfig, progress=None, workers: int = 
     the thread count), so the same config gives the same bytes in any order, with any ``workers``,
     on any number of cores.
     """
-    from graspeval.assets.objects import DEXYCB_OBJECT_IDS
-
-    from uvmodel.data.synth_files import write_card, write_gt, write_index
-
     if int(workers) < 1:
         raise ValueError(f"workers: expected >= 1, got {workers}")
     if not config.objects:
@@ -51,8 +50,6 @@ def write_dataset(out: Path, config: SynthConfig, progress=None, workers: int = 
     for index in sorted(set(range(len(plan))) - set(todo)):
         step(index)
     if int(workers) > 1 and len(todo) > 1:
-        from uvmodel.data.synth_pool import write_samples_in_pool
-
         missing = {oid for oid in {plan[i][0] for i in todo}
                    if load_bank(out / "grasps" / f"{oid}.npz", need[oid]) is None}
         write_samples_in_pool(out, config, plan, todo, need, missing, int(workers), step)

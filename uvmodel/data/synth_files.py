@@ -7,6 +7,11 @@ from collections import Counter
 from pathlib import Path
 
 import numpy as np
+from PIL import Image
+
+from graspeval.io.schema import write_hand_set
+from uvmodel.data.synth_samples import HAND_MODEL, atomic_write, grasp_seed, sample_id
+from uvmodel.data.synth_sd import SYNTH_SD_RULE
 
 __all__ = ["LAYOUT", "write_card", "write_contact_sheet", "write_gt", "write_index"]
 
@@ -30,8 +35,6 @@ def _label(out: Path, sid: str) -> dict[str, np.ndarray]:
 
 def write_index(out: Path, plan: list[tuple[str, int]], config) -> dict[str, int]:
     """Write index.json; returns the number of samples per object."""
-    from uvmodel.data.synth_samples import atomic_write, sample_id
-
     records = [{"id": sample_id(i), "object_id": oid, "grasp": k,
                 "image": f"images/{sample_id(i)}.{config.image_format}", "mask": f"masks/{sample_id(i)}.png",
                 "labels": f"labels/{sample_id(i)}.npz"} for i, (oid, k) in enumerate(plan)]
@@ -42,9 +45,6 @@ def write_index(out: Path, plan: list[tuple[str, int]], config) -> dict[str, int
 
 def write_gt(out: Path, plan: list[tuple[str, int]]) -> Path:
     """Write gt.npz (schema v1, openhand-right, camera frame) from the labels files."""
-    from graspeval.io.schema import write_hand_set
-    from uvmodel.data.synth_samples import HAND_MODEL, sample_id
-
     ids = [sample_id(i) for i in range(len(plan))]
     labels = [_label(out, sid) for sid in ids]
     return write_hand_set(out / "gt.npz", sample_id=ids, hand_verts=np.stack([x["hand_verts"] for x in labels]),
@@ -66,8 +66,6 @@ def _grasp_rows(out: Path, counts: dict[str, int]) -> list[str]:
 
 def _views_lines(config) -> list[str]:
     """Card lines for the options added after the demo split (none at their defaults, so its card keeps its bytes)."""
-    from uvmodel.data.synth_samples import grasp_seed
-
     lines = []
     if config.views > 1:
         lines.append(f"- Views: {config.views} cameras per grasp (samples {config.views} g .. {config.views} g + "
@@ -85,8 +83,8 @@ def _sd_rule_lines(grasp_config) -> list[str]:
     """The card's line on the SD rule of the rejection (and of the table's mean SD), when SD rejects."""
     if grasp_config.max_sd_m is None:
         return []
-    from uvmodel.data.synth_sd import SYNTH_SD_RULE as r
 
+    r = SYNTH_SD_RULE
     return [f"- SD of the rejection rule and of the table below: grasp synthesis' own frozen scene "
             f"(`uvmodel.data.synth_sd.SYNTH_SD_RULE`, {r.source}): {r.n_steps} steps of {1 / r.time_step:.0f} Hz, "
             f"{r.solver_iterations} solver iterations, gravity {r.gravity} m/s^2 along the camera's +y, "
@@ -97,8 +95,6 @@ def _sd_rule_lines(grasp_config) -> list[str]:
 
 def write_card(out: Path, config, counts: dict[str, int]) -> Path:
     """Write card.md: provenance, layout, parameter ranges, counts per object, seed."""
-    from uvmodel.data.synth_samples import atomic_write
-
     g, s = config.grasp, config.scene
     lines = [
         "# Synthetic hand-object dataset", "",
@@ -136,8 +132,6 @@ def write_card(out: Path, config, counts: dict[str, int]) -> Path:
 
 def write_contact_sheet(dataset: Path, out: Path, n: int = 16, columns: int = 4) -> Path:
     """A PNG grid of the first ``n`` images of a dataset (the one a person looks at)."""
-    from PIL import Image
-
     index = json.loads((Path(dataset) / "index.json").read_text())
     images = [np.asarray(Image.open(Path(dataset) / r["image"]).convert("RGB")) for r in index["samples"][:n]]
     if not images:

@@ -8,8 +8,13 @@ import pickle
 import signal
 import sys
 import traceback
+from multiprocessing.connection import wait
 from pathlib import Path
 from typing import Callable
+
+import torch
+
+from uvmodel.data.synth_samples import grasp_bank, load_assets, make_sample
 
 __all__ = ["ERR_WORKER_DIED", "write_samples_in_pool"]
 
@@ -18,10 +23,6 @@ ERR_WORKER_DIED = "synth worker process died ({how}) on {task}; rerun the same c
 
 def _worker_main(conn, out: Path, config, need: dict[str, int]) -> None:
     """A worker: initialise once, then run the tasks it receives until told to stop (None) or the parent goes."""
-    import torch
-
-    from uvmodel.data.synth_samples import load_assets
-
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle: it stops the workers
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(1))  # unwinds, so atomic_write removes its temp file
     torch.set_num_threads(1)  # the bytes depend on torch's thread count: 1 everywhere (see write_dataset)
@@ -42,8 +43,6 @@ def _worker_main(conn, out: Path, config, need: dict[str, int]) -> None:
 
 def _run(task: tuple, out: Path, config, need: dict[str, int], assets, banks: dict) -> Exception | None:
     """Run one task; returns None, or the exception it raised (picklable, with the worker's traceback)."""
-    from uvmodel.data.synth_samples import grasp_bank, make_sample
-
     try:
         if task[0] == "bank":
             grasp_bank(out, task[1], need[task[1]], config, assets)
@@ -110,8 +109,6 @@ def write_samples_in_pool(out: Path, config, plan: list[tuple[str, int]], todo: 
     this process as each sample is written. On an error or Ctrl-C the workers are terminated; every
     file is written atomically, so the folder resumes.
     """
-    from multiprocessing.connection import wait
-
     by_object: dict[str, list[int]] = collections.defaultdict(list)
     for index in todo:
         by_object[plan[index][0]].append(index)

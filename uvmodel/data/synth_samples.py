@@ -7,6 +7,7 @@ which both import this module and nothing of each other.
 from __future__ import annotations
 
 import contextlib
+import functools
 import json
 import os
 import tempfile
@@ -14,9 +15,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import torch
+from PIL import Image
+from scipy.spatial.transform import Rotation
 
-from uvmodel.data.grasps import GraspSynthConfig
-from uvmodel.data.scene import SceneConfig
+from graspeval.assets.objects import ObjectLibrary
+from graspeval.paths import HANDS_DIR
+from uvmodel.data.grasps import GraspSynthConfig, synthesize_grasps
+from uvmodel.data.scene import SceneConfig, render_scene, textured_mesh
+from uvmodel.hand import HandLayer
 
 __all__ = ["CONTACT_M", "HAND_MODEL", "LABEL_KEYS", "SPLIT_SEED_OFFSET", "SynthConfig", "atomic_write",
            "grasp_bank", "grasp_seed", "load_assets", "load_bank", "make_sample", "plan_samples", "sample_id",
@@ -102,8 +109,6 @@ def load_bank(path: Path, n: int) -> dict[str, np.ndarray] | None:
 
 def grasp_bank(out: Path, object_id: str, n: int, config: SynthConfig, assets) -> dict[str, np.ndarray]:
     """The object's grasps (synthesised once, stored in grasps/<id>.npz, reused on a rerun)."""
-    from uvmodel.data.grasps import synthesize_grasps
-
     path = out / "grasps" / f"{object_id}.npz"
     bank = load_bank(path, n)
     if bank is not None:
@@ -121,9 +126,6 @@ def grasp_bank(out: Path, object_id: str, n: int, config: SynthConfig, assets) -
 
 def _camera_hand_params(layer, bank: dict, k: int, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Hand axis-angle (16, 3) and translation (3,) that put the grasp in the camera frame."""
-    import torch
-    from scipy.spatial.transform import Rotation
-
     axis_angle = bank["axis_angle"][k].astype(np.float64).copy()
     rot = pose[:3, :3] @ Rotation.from_rotvec(axis_angle[0]).as_matrix()
     axis_angle[0] = Rotation.from_matrix(rot).as_rotvec()
@@ -136,10 +138,6 @@ def _camera_hand_params(layer, bank: dict, k: int, pose: np.ndarray) -> tuple[np
 
 def _write_sample(out: Path, index: int, object_id: str, bank: dict, k: int, config: SynthConfig, assets) -> None:
     """Render sample ``index`` from its own generator and write image, mask, then labels (the completion mark)."""
-    from PIL import Image
-
-    from uvmodel.data.scene import render_scene
-
     layer, library, hand_mesh, object_meshes = assets
     obj = library.get(object_id)
     rng = np.random.default_rng([config.seed, index, 7])
@@ -165,13 +163,6 @@ def _write_sample(out: Path, index: int, object_id: str, bank: dict, k: int, con
 
 def load_assets():
     """Hand layer, object library, the hand's textured mesh and a cached object-mesh factory."""
-    import functools
-
-    from graspeval.assets.objects import ObjectLibrary
-    from graspeval.paths import HANDS_DIR
-    from uvmodel.data.scene import textured_mesh
-    from uvmodel.hand import HandLayer
-
     layer = HandLayer(HAND_MODEL)
     library = ObjectLibrary()
     data = layer.data
@@ -198,8 +189,6 @@ def make_sample(out: Path, index: int, object_id: str, k: int, config: SynthConf
 @contextlib.contextmanager
 def torch_threads(n: int):
     """Run torch with ``n`` intra-op threads, then restore the previous count."""
-    import torch
-
     before = torch.get_num_threads()
     torch.set_num_threads(n)
     try:

@@ -15,6 +15,10 @@ from collections.abc import Hashable
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial.transform import Rotation
+
+from graspeval.physics.config import ERR_LAUNCHED, ERR_NON_FINITE, LaunchedAwayError, NonFiniteStateError
+from graspeval.physics.pybullet_sd import create_collision_shape
 
 __all__ = ["SYNTH_SD_RULE", "SynthSDRule", "SynthSDSession"]
 
@@ -72,7 +76,7 @@ class SynthSDSession:
     """
 
     def __init__(self, rule: SynthSDRule = SYNTH_SD_RULE):
-        import pybullet
+        import pybullet  # lazy: a session is the only user (and pybullet prints its banner on import)
 
         self.rule = rule
         self._p = pybullet
@@ -106,8 +110,6 @@ class SynthSDSession:
             self._object_shapes.clear()
 
     def _shape(self, **kwargs) -> int:
-        from graspeval.physics.pybullet_sd import create_collision_shape
-
         return create_collision_shape(self._p, self._cid, **kwargs)
 
     def _object_shape_ids(self, key: Hashable, parts: list, com: np.ndarray) -> list[int]:
@@ -144,11 +146,6 @@ class SynthSDSession:
         object (its shapes are built once per session). object_com: (3,) metres, model frame.
         Raises graspeval's ``NonFiniteStateError``, ``LaunchedAwayError`` or ``MeshRejectedError``.
         """
-        from scipy.spatial.transform import Rotation
-
-        from graspeval.physics.config import (ERR_LAUNCHED, ERR_NON_FINITE, LaunchedAwayError,
-                                              NonFiniteStateError)
-
         if self._cid is None:
             raise RuntimeError("SynthSDSession is closed")
         p, r = self._p, self.rule

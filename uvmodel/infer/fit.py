@@ -10,8 +10,16 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from rich.progress import Progress
+from scipy.spatial.transform import Rotation
 
+from graspeval.assets.hands import load_topology
+from graspeval.files import sha256_file
+from graspeval.io.schema import read_hand_set, write_hand_set
+from uvmodel.hand import batch_rodrigues
+from uvmodel.hand.layer import hand_layer_for
 from uvmodel.hand.limits import JointLimits, PosePrior, joint_frames, limit_excess, prior_energy
+from uvmodel.uv import SynthReader
 
 __all__ = ["FitConfig", "FitResult", "fit_hand", "run_fit"]
 
@@ -125,8 +133,6 @@ class _Problem:
     """The objective of one batch: its (preconditioned) variables, targets and the model's constants."""
 
     def __init__(self, layer, targets: torch.Tensor, use_verts: bool, config: FitConfig) -> None:
-        from uvmodel.hand import batch_rodrigues
-
         self.layer, self.targets, self.use_verts, self.config = layer, targets, use_verts, config
         self.rodrigues = batch_rodrigues
         dt = layer.dtype
@@ -225,8 +231,6 @@ def fit_hand(layer, targets: torch.Tensor, config: FitConfig = FitConfig(), use_
     Returns:
         FitResult. Deterministic: the same inputs, config and batch give the same numbers.
     """
-    from scipy.spatial.transform import Rotation
-
     n = layer.n_verts if use_verts else 21
     if targets.ndim != 3 or targets.shape[1:] != (n, 3) or targets.dtype != layer.dtype:
         raise ValueError(f"targets: expected shape (B, {n}, 3) of dtype {layer.dtype}, got {tuple(targets.shape)} "
@@ -264,12 +268,6 @@ def run_fit(pred: Path, out: Path, config: FitConfig = FitConfig(), data: Path |
     side with ``mano_dir`` (then the fit uses the prediction's 21 joints: no vertex correspondence).
     ``data``: the dataset folder the prediction was made on; every sample must be in it (recorded).
     """
-    from rich.progress import Progress
-
-    from graspeval.files import sha256_file
-    from graspeval.io.schema import read_hand_set, write_hand_set
-    from uvmodel.hand.layer import hand_layer_for
-
     hs = read_hand_set(pred)
     if hs.hand_verts is None or hs.hand_model in (None, "custom"):
         raise ValueError(f"{pred}: expected hand vertices of a known hand model (a `uvmodel predict` file), got "
@@ -281,8 +279,6 @@ def run_fit(pred: Path, out: Path, config: FitConfig = FitConfig(), data: Path |
     if use_verts:
         targets = hs.hand_verts.astype(np.float64)
     else:
-        from graspeval.assets.hands import load_topology
-
         targets = hs.hand_joints if hs.hand_joints is not None else load_topology(hs.hand_model).joints_from_vertices(
             hs.hand_verts)
         targets = np.asarray(targets, np.float64)
@@ -319,8 +315,6 @@ def run_fit(pred: Path, out: Path, config: FitConfig = FitConfig(), data: Path |
 
 def _check_in_dataset(sample_id: np.ndarray, data: Path, pred: Path) -> None:
     """ValueError naming the first sample of ``pred`` that the dataset folder ``data`` does not hold."""
-    from uvmodel.uv import SynthReader
-
     known = {r["id"] for r in SynthReader(data).records}
     missing = [str(s) for s in sample_id if str(s) not in known]
     if missing:

@@ -7,6 +7,13 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from PIL import Image, ImageDraw
+
+from graspeval.assets.hands import load_topology
+from graspeval.assets.objects import ObjectLibrary
+from graspeval.io.schema import read_hand_set
+from graspeval.metrics.penetration import ObjectGeometry, penetration_depth_details
+from uvmodel.render import render_mesh
 
 __all__ = ["write_prediction_sheet", "write_refine_sheet"]
 
@@ -15,8 +22,6 @@ _GT_RGB, _PRED_RGB = (0.35, 0.8, 0.35), (0.9, 0.35, 0.3)
 
 def _render(verts_list, colours, faces, K, size, background=None) -> np.ndarray:
     """(size, size, 3) uint8: the meshes (each (V, 3) metres, camera frame) drawn together with their colours."""
-    from uvmodel.render import render_mesh
-
     V = len(verts_list[0])
     verts = torch.as_tensor(np.concatenate(verts_list), dtype=torch.float32)[None]
     all_faces = torch.cat([torch.as_tensor(faces, dtype=torch.long) + i * V for i in range(len(verts_list))])
@@ -48,11 +53,6 @@ def write_prediction_sheet(data: str | Path, pred_file: str | Path, out: str | P
 
     data: a ``uvmodel synth`` folder (images, labels); pred_file: a schema v1 file on the same samples.
     """
-    from PIL import Image
-
-    from graspeval.assets.hands import load_topology
-    from graspeval.io.schema import read_hand_set
-
     data = Path(data)
     pred = read_hand_set(pred_file)
     index = {r["id"]: r for r in json.loads((data / "index.json").read_text())["samples"]}
@@ -87,8 +87,6 @@ _HAND_RGB, _INSIDE_RGB, _OBJECT_RGB = (0.85, 0.72, 0.6), (0.9, 0.1, 0.1), (0.55,
 def _raster(parts, K, size) -> tuple[np.ndarray, np.ndarray]:
     """(image (size, size, 3) float in [0, 1], mask (size, size) bool) of several meshes drawn together, each
     (verts (V, 3) metres camera frame, faces (F, 3), colours (V, 3))."""
-    from uvmodel.render import render_mesh
-
     offsets = np.cumsum([0] + [len(v) for v, _, _ in parts])
     verts = torch.as_tensor(np.concatenate([v for v, _, _ in parts]), dtype=torch.float32)[None]
     faces = torch.cat([torch.as_tensor(np.asarray(f, dtype=np.int64)) + int(o) for (_, f, _), o in zip(parts, offsets)])
@@ -117,13 +115,6 @@ def write_refine_sheet(data: str | Path, runs: list[tuple[str, str | Path]], out
 
     runs: (label, schema v1 file) pairs on the same samples. data: the dataset folder (images, K).
     """
-    from PIL import Image, ImageDraw
-
-    from graspeval.assets.hands import load_topology
-    from graspeval.assets.objects import ObjectLibrary
-    from graspeval.io.schema import read_hand_set
-    from graspeval.metrics.penetration import ObjectGeometry, penetration_depth_details
-
     data = Path(data)
     sets = [(label, read_hand_set(path)) for label, path in runs]
     index = {r["id"]: r for r in json.loads((data / "index.json").read_text())["samples"]}

@@ -9,8 +9,20 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from rich.progress import Progress
 
+from graspeval.assets.hands import load_topology
+from graspeval.files import sha256_file
+from graspeval.io.schema import write_hand_set
+from uvmodel.checkpoint import load_checkpoint, model_from_checkpoint
+from uvmodel.infer.predict_manocnn import run_predict_manocnn
+from uvmodel.nets.rgb2uv import RGB2UV, RGB2UVConfig
+from uvmodel.uv import DataConfig, HandObjectDataset, SynthReader
+from uvmodel.uv.augment import crop_view, warp_image
+from uvmodel.uv.augment import hand_box as box_of
+from uvmodel.uv.dataset import library_mesh
 from uvmodel.uv.decode import decode_batch
+from uvmodel.uv.mapper import UVMapper
 
 __all__ = ["Prediction", "load_rgb2uv", "predict_dataset", "predict_images", "run_predict", "write_prediction"]
 
@@ -38,9 +50,6 @@ class Prediction:
 def load_rgb2uv(path: str | Path, device: str = "cpu"):
     """(model in eval mode, its checkpoint dict) from an RGB2UV checkpoint (weights only; float16 weights
     are read back as float32)."""
-    from uvmodel.nets.rgb2uv import RGB2UV, RGB2UVConfig
-    from uvmodel.checkpoint import load_checkpoint, model_from_checkpoint
-
     ckpt = load_checkpoint(path, "rgb2uv")
     model = model_from_checkpoint(ckpt, path, RGB2UVConfig, RGB2UV, "RGB2UV")
     return model.to(device).eval(), ckpt
@@ -62,8 +71,6 @@ def predict_dataset(model, dataset, root: str, batch_size: int = 16, progress=No
 
     Returns (sample ids, object ids, object poses (N, 4, 4), Prediction). ``progress(n)`` after each batch.
     """
-    from graspeval.assets.hands import load_topology
-
     if dataset.config.augment is not None:
         raise ValueError("dataset: expected no augmentation (DataConfig.augment=None) for prediction")
     device = next(model.parameters()).device
@@ -99,11 +106,6 @@ def predict_images(model, images, K, object_id: list[str], object_pose, hand_box
     Returns:
         Prediction in the images' camera frame.
     """
-    from graspeval.assets.hands import load_topology
-    from uvmodel.uv.augment import crop_view, hand_box as box_of, warp_image
-    from uvmodel.uv.dataset import library_mesh
-    from uvmodel.uv.mapper import UVMapper
-
     images = torch.as_tensor(np.array(images) if isinstance(images, np.ndarray) else images)
     if images.dtype == torch.uint8:
         images = images.permute(0, 3, 1, 2).float() / 255.0
@@ -142,8 +144,6 @@ def predict_images(model, images, K, object_id: list[str], object_pose, hand_box
 def write_prediction(out: Path, ids, objects, poses, pred: Prediction, hand_model: str, record: dict,
                      maps: Path | None = None) -> Path:
     """Write the schema v1 file (validated by graspeval first), pred.json beside it and, with ``maps``, the UV maps."""
-    from graspeval.io.schema import write_hand_set
-
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     write_hand_set(out, sample_id=ids, hand_verts=pred.verts, hand_model=hand_model, object_id=objects,
@@ -164,20 +164,10 @@ def run_predict(checkpoint: Path, data: Path, out: Path, maps: Path | None, root
     """Body of `uvmodel predict`: checkpoint + synthetic dataset folder -> schema v1 file, pred.json, maps.
 
     A MANO CNN checkpoint goes to ``uvmodel.infer.predict_manocnn`` (no maps: it predicts parameters)."""
-    from rich.progress import Progress
-
-    from uvmodel.checkpoint import load_checkpoint
-
     if load_checkpoint(checkpoint).get("kind") == "manocnn":
-        from uvmodel.infer.predict_manocnn import run_predict_manocnn
-
         if maps is not None:
             raise ValueError("--save-maps: a MANO CNN checkpoint predicts hand parameters, not UV maps")
         return run_predict_manocnn(checkpoint, data, out, root, device, batch_size, console, mano_dir)
-
-    from graspeval.files import sha256_file
-    from uvmodel.uv import DataConfig, HandObjectDataset, SynthReader
-    from uvmodel.uv.mapper import UVMapper
 
     model, ckpt = load_rgb2uv(checkpoint, device)
     net = model.config

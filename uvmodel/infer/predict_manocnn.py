@@ -8,6 +8,16 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from rich.progress import Progress
+
+from graspeval.files import sha256_file
+from graspeval.io.schema import write_hand_set
+from uvmodel.checkpoint import CheckpointError, load_checkpoint, model_from_checkpoint
+from uvmodel.hand.layer import hand_layer_for
+from uvmodel.nets.manocnn import MANOCNN, MANOCNNConfig, hand_from_params
+from uvmodel.uv import DataConfig, HandObjectDataset, SynthReader
+from uvmodel.uv.decode import object_hint
+from uvmodel.uv.mapper import UVMapper
 
 __all__ = ["load_manocnn", "predict_manocnn_dataset", "run_predict_manocnn"]
 
@@ -18,10 +28,6 @@ def load_manocnn(path: str | Path, device: str = "cpu", mano_dir: Path | None = 
     """(model in eval mode, its hand layer, its checkpoint dict) from a MANO CNN checkpoint (weights only;
     float16 weights read back as float32). The layer is the one it was trained with (a mano-* layer needs
     the user's files: ``mano_dir`` or UVGRASP_MANO_DIR)."""
-    from uvmodel.nets.manocnn import MANOCNN, MANOCNNConfig
-    from uvmodel.checkpoint import CheckpointError, load_checkpoint, model_from_checkpoint
-    from uvmodel.hand.layer import hand_layer_for
-
     ckpt = load_checkpoint(path, "manocnn")
     model = model_from_checkpoint(ckpt, path, MANOCNNConfig, MANOCNN, "MANO CNN")
     task = ckpt["config"]["task"]
@@ -43,9 +49,6 @@ def predict_manocnn_dataset(model, layer, dataset, root: str, batch_size: int = 
 
     Returns (sample ids, object ids, object poses (N, 4, 4), verts (N, V, 3), joints (N, 21, 3)), float32 metres.
     """
-    from uvmodel.uv.decode import object_hint
-    from uvmodel.nets.manocnn import hand_from_params
-
     if dataset.config.augment is not None:
         raise ValueError("dataset: expected no augmentation (DataConfig.augment=None) for prediction")
     device = next(model.parameters()).device
@@ -69,13 +72,6 @@ def predict_manocnn_dataset(model, layer, dataset, root: str, batch_size: int = 
 def run_predict_manocnn(checkpoint: Path, data: Path, out: Path, root: str | None, device: str = "cpu",
                         batch_size: int = 16, console=None, mano_dir: Path | None = None) -> Path:
     """Body of `uvmodel predict` for a MANO CNN checkpoint: schema v1 file (validated by graspeval) + pred.json."""
-    from rich.progress import Progress
-
-    from graspeval.files import sha256_file
-    from graspeval.io.schema import write_hand_set
-    from uvmodel.uv import DataConfig, HandObjectDataset, SynthReader
-    from uvmodel.uv.mapper import UVMapper
-
     model, layer, ckpt = load_manocnn(checkpoint, device, mano_dir)
     root = root or model.config.root
     if root not in ("object", "gt"):

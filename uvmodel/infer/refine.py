@@ -10,6 +10,15 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from rich.progress import Progress
+
+from graspeval.files import sha256_file
+from graspeval.io.schema import write_hand_set
+from uvmodel.checkpoint import CheckpointError, load_checkpoint, model_from_checkpoint
+from uvmodel.nets.graspvae import GraspVAE, GraspVAEConfig
+from uvmodel.train.graspvae_task import VAEDataset, VAETask
+from uvmodel.uv import SynthReader
+from uvmodel.uv.maps_file import load_maps
 
 __all__ = ["OPTIMIZERS", "REGIONS", "RefineConfig", "RefineResult", "load_vae", "refine_batch", "run_refine"]
 
@@ -66,10 +75,6 @@ class RefineResult:
 
 def load_vae(path, device: str = "cpu"):
     """(model in eval mode, task, checkpoint) of a GraspVAE or Hand Only checkpoint (weights only)."""
-    from uvmodel.nets.graspvae import GraspVAE, GraspVAEConfig
-    from uvmodel.checkpoint import CheckpointError, load_checkpoint, model_from_checkpoint
-    from uvmodel.train.graspvae_task import VAETask
-
     ckpt = load_checkpoint(path)
     if ckpt.get("kind") not in ("graspvae", "handonly"):
         raise CheckpointError(f"{path}: expected a graspvae or handonly checkpoint, got {ckpt.get('kind')!r}")
@@ -160,14 +165,6 @@ def refine_batch(model, task, batch: dict, config: RefineConfig, sample_ids: lis
 def run_refine(vae: Path, maps: Path, data: Path, out: Path, config: RefineConfig, batch_size: int = 32,
                device: str = "cpu", console=None) -> Path:
     """Body of `uvmodel refine`: schema v1 file + refine.json + trajectories.csv beside it."""
-    from rich.progress import Progress
-
-    from graspeval.files import sha256_file
-    from graspeval.io.schema import write_hand_set
-    from uvmodel.train.graspvae_task import VAEDataset
-    from uvmodel.uv import SynthReader
-    from uvmodel.uv.maps_file import load_maps
-
     torch.manual_seed(config.seed)
     model, task, ckpt = load_vae(vae, device)
     reader = SynthReader(data)

@@ -20,8 +20,17 @@ from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
+import numpy as np
+from rich.console import Console
+
+from graspeval.evaluate import EvaluateConfig, evaluate
+from graspeval.files import sha256_file
+from graspeval.io.schema import SchemaError
+from graspeval.report.compare import CompareConfig, compare_runs, gate_line, parse_gate
+from graspeval.report.compare_report import write_compare
+from graspeval.report.rundir import load_run
 from uvmodel.infer.records import cast_option, changed_keys, write_json_atomic
-from uvmodel.infer.refine import RefineConfig
+from uvmodel.infer.refine import RefineConfig, run_refine
 
 __all__ = ["SWEEP_FORMAT", "SweepError", "Setting", "parse_grid", "parse_setting", "run_sweep", "settings_of"]
 
@@ -120,8 +129,6 @@ def default_baseline(grid: list[tuple[str, list[Any]]], base: RefineConfig) -> S
 
 
 def _inputs_record(vae: Path, maps: Path, data: Path, gt: Path, base: RefineConfig, simulate: bool) -> dict:
-    from graspeval.files import sha256_file
-
     return {"format": SWEEP_FORMAT, "vae_sha256": sha256_file(vae), "maps_sha256": sha256_file(maps),
             "gt_sha256": sha256_file(gt), "data": str(Path(data).resolve()), "base_settings": asdict(base),
             "simulate": simulate}
@@ -146,13 +153,6 @@ def run_sweep(vae: Path, maps: Path, data: Path, gt: Path, out: Path, grid: list
     the grid does not hold it. A sweep folder made from other inputs is refused (SweepError), so a rerun of
     the same command only does the settings not finished.
     """
-    from graspeval.evaluate import EvaluateConfig, evaluate
-    from graspeval.io.schema import SchemaError
-    from graspeval.report.compare import CompareConfig, compare_runs, parse_gate
-    from graspeval.report.compare_report import write_compare
-    from graspeval.report.rundir import load_run
-    from uvmodel.infer.refine import run_refine
-
     parsed_gates = tuple(parse_gate(g) for g in gates)  # a malformed gate fails before any work
     settings = settings_of(grid)
     baseline = baseline or default_baseline(grid, base)
@@ -169,8 +169,6 @@ def run_sweep(vae: Path, maps: Path, data: Path, gt: Path, out: Path, grid: list
     record["grid"] = [[n, v] for n, v in grid]
     record["baseline"] = baseline.label
     write_json_atomic(sweep_json, record)
-
-    from rich.console import Console
 
     console = Console(stderr=True, quiet=not progress)
     for i, setting in enumerate(settings, 1):
@@ -274,7 +272,6 @@ def gate_text(check: dict) -> str:
     """A gate check as a line: graspeval's wording, or the setting's invalid output."""
     if "invalid" in check:
         return f"FAIL {check['rule']}: run {check['run']}: invalid output ({check['invalid']})"
-    from graspeval.report.compare import gate_line
 
     return gate_line(check)
 
@@ -282,11 +279,10 @@ def gate_text(check: dict) -> str:
 def _plot_trajectories(out: Path, ordered: list[Setting]) -> None:
     """trajectories.png: mean L_pene (mm) and mean L_KL over the samples at each step, one line per setting
     (a sample that stopped keeps its last value)."""
-    import matplotlib
+    import matplotlib  # lazy (0.5 s with pyplot): only the end of a sweep draws
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    import numpy as np
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
     for s in ordered:

@@ -84,7 +84,7 @@ class GraspVAE(nn.Module):
 
     def __init__(self, config: GraspVAEConfig = GraspVAEConfig()) -> None:
         super().__init__()
-        import torchvision
+        import torchvision  # lazy: 1.4 s on top of torch, needed only to build a network (not for its config)
 
         self.config = c = config
         net = torchvision.models.resnet18(weights=None)

@@ -10,6 +10,7 @@ import torch.nn.functional as nnf
 
 from uvmodel.checks import check_shape
 from uvmodel.nets.rgb2uv import BACKBONES, ROOT_MODES
+from uvmodel.uv.camera import uvd_to_xyz
 
 __all__ = ["MANOCNN", "MANOCNNConfig", "MANOCNNOutput", "ManoHand", "hand_from_params", "rot6d_to_rotmat"]
 
@@ -101,7 +102,7 @@ class MANOCNN(nn.Module):
 
     def __init__(self, config: MANOCNNConfig = MANOCNNConfig()) -> None:
         super().__init__()
-        import torchvision
+        import torchvision  # lazy: 1.4 s on top of torch, needed only to build a network (not for its config)
 
         self.config = config
         self.encoder = nn.Module()
@@ -167,8 +168,6 @@ def hand_from_params(layer, out: MANOCNNOutput, K: torch.Tensor, image_size: int
         root: "object" (object centre depth + root_offset) or "gt" (``gt_root_depth``).
         object_centre: (B, 3) metres, crop camera. gt_root_depth: (B,) metres, needed when root is "gt".
     """
-    from uvmodel.uv.camera import uvd_to_xyz
-
     if root == "object":
         depth = object_centre[:, 2] + out.root_offset
     elif root == "gt":

@@ -9,6 +9,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as nnf
 
+from uvmodel.checkpoint import load_weights_only
 from uvmodel.checks import check_shape
 
 __all__ = ["BACKBONES", "ROOT_MODES", "RGB2UV", "RGB2UVConfig", "RGB2UVOutput", "load_backbone_weights"]
@@ -99,7 +100,7 @@ class _Encoder(nn.Module):
 
     def __init__(self, backbone: str) -> None:
         super().__init__()
-        import torchvision
+        import torchvision  # lazy: 1.4 s on top of torch, needed only to build a network (not for its config)
 
         net = getattr(torchvision.models, backbone)(weights=None)
         self.net = net
@@ -220,8 +221,6 @@ def load_backbone_weights(model: RGB2UV, path) -> list[str]:
     Returns the keys of the file that were not used (the classifier ``fc.*``). Raises ValueError when the
     file is not a state dict of the configured backbone.
     """
-    from uvmodel.checkpoint import load_weights_only
-
     state = load_weights_only(path)
     if not isinstance(state, dict) or not all(isinstance(v, torch.Tensor) for v in state.values()):
         raise ValueError(f"{path}: expected a torchvision ResNet state dict (name -> tensor)")

@@ -3,9 +3,24 @@
 from __future__ import annotations
 
 import json
+import os
 import shlex
 import sys
 from pathlib import Path
+
+import torch
+
+from graspeval.files import sha256_file
+from uvmodel.data.real import VAL_SPLITS, open_real_reader
+from uvmodel.hand.layer import hand_layer_for
+from uvmodel.train.graspvae_task import VAEDataset, VAETask
+from uvmodel.train.loop import train
+from uvmodel.train.manocnn_task import MANOCNNTask
+from uvmodel.train.presets import manocnn_preset, rgb2uv_preset, vae_preset
+from uvmodel.train.rgb2uv_task import RGB2UVTask
+from uvmodel.uv import DataConfig, HandObjectDataset, SynthReader
+from uvmodel.uv.mapper import UVMapper
+from uvmodel.uv.maps_file import load_maps
 
 __all__ = ["reader_datasets", "real_readers", "run_train_manocnn", "run_train_rgb2uv", "run_train_vae",
            "rgb2uv_datasets", "vae_datasets"]
@@ -14,16 +29,12 @@ __all__ = ["reader_datasets", "real_readers", "run_train_manocnn", "run_train_rg
 def rgb2uv_datasets(net, augment, data: Path, val: Path | None, seed: int, mapper):
     """(train, val) HandObjectDatasets of synthetic folders for RGB2UV; val None: the first 32 training
     samples without augmentation (a smoke check, said so in the log)."""
-    from uvmodel.uv import SynthReader
-
     return reader_datasets(net, augment, SynthReader(data), None if val is None else SynthReader(val), seed, mapper)
 
 
 def real_readers(dataset: str, root: Path, split: str | None, val_split: str | None, mano_dir, objects):
     """(train, val or None) ``uvmodel.data.real.RealReader``s of a FreiHAND / HO3D / DexYCB folder;
     ``val_split`` None: the dataset's default validation split (none for HO3D)."""
-    from uvmodel.data.real import VAL_SPLITS, open_real_reader
-
     val_split = VAL_SPLITS.get(dataset) if val_split is None else val_split
     train_reader = open_real_reader(dataset, root, split, mano_dir, objects)
     val_reader = None if val_split is None else open_real_reader(dataset, root, val_split, mano_dir, objects)
@@ -33,14 +44,10 @@ def real_readers(dataset: str, root: Path, split: str | None, val_split: str | N
 def reader_datasets(net, augment, train_reader, val_reader, seed: int, mapper):
     """(train, val) HandObjectDatasets of two SampleReaders; val_reader None: the first 32 training
     samples without augmentation."""
-    from uvmodel.uv import DataConfig, HandObjectDataset
-
     common = dict(image_size=net.image_size, uv_resolution=net.uv_resolution, texture_target=False, seed=seed)
     train_set = HandObjectDataset(train_reader, DataConfig(augment=augment, **common), mapper=mapper)
     val_set = HandObjectDataset(val_reader or train_reader, DataConfig(augment=None, **common), mapper=mapper)
     if val_reader is None:
-        import torch
-
         val_set = torch.utils.data.Subset(val_set, list(range(min(32, len(val_set)))))
     return train_set, val_set
 
@@ -59,12 +66,6 @@ def run_train_rgb2uv(data: Path, val: Path | None, out: Path, preset: str, *, ep
     topology with the atlas generated from ``mano_dir``, object models from ``objects``. ``init``: a checkpoint
     the weights start from; ``contact_loss`` / ``contact_pos_weight``: the contact term's form.
     """
-    import torch
-
-    from uvmodel.train.loop import train
-    from uvmodel.train.presets import rgb2uv_preset
-    from uvmodel.train.rgb2uv_task import RGB2UVTask
-
     p = rgb2uv_preset(preset, epochs=epochs, batch_size=batch_size, lr=lr, device=device, seed=seed,
                       workers=workers, root=root, contact_loss=contact_loss, contact_pos_weight=contact_pos_weight)
     if dataset == "synth":
@@ -82,8 +83,6 @@ def run_train_rgb2uv(data: Path, val: Path | None, out: Path, preset: str, *, ep
             "samples (not a held-out score)")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    import os
-
     if int(os.environ.get("RANK", 0)) == 0:
         (out / "command.json").write_text(json.dumps({
             "command": "uvmodel " + " ".join(shlex.quote(a) for a in sys.argv[1:]), "preset": p.name,
@@ -100,12 +99,6 @@ def run_train_rgb2uv(data: Path, val: Path | None, out: Path, preset: str, *, ep
 def vae_datasets(preset, data: Path, maps: Path | None, val: Path | None, val_maps: Path | None, noise: float,
                  seed: int, mapper):
     """(train, val) VAEDatasets; val None: the first 32 training samples (a smoke check)."""
-    import torch
-
-    from uvmodel.train.graspvae_task import VAEDataset
-    from uvmodel.uv import SynthReader
-    from uvmodel.uv.maps_file import load_maps
-
     kw = dict(image_size=preset.image_size, noise=noise, n_points=preset.net.object_points, seed=seed,
               with_contact=preset.net.with_contact)
     train_set = VAEDataset(SynthReader(data), mapper, maps=load_maps(maps), **kw)
@@ -119,13 +112,6 @@ def run_train_vae(kind: str, data: Path, maps: Path | None, val: Path | None, va
                   workers: int = 0, noise: float = 0.02, pene_region: str = "contact", progress: bool = True,
                   log=print, stop_after_steps: int | None = None):
     """Train GraspVAE (``kind`` "graspvae") or Hand Only ("handonly") into ``out``; resumes from out/last.pt."""
-    import json
-    import os
-
-    from uvmodel.train.graspvae_task import VAETask
-    from uvmodel.train.loop import train
-    from uvmodel.train.presets import vae_preset
-
     if kind not in ("graspvae", "handonly"):
         raise ValueError(f"kind: expected 'graspvae' or 'handonly', got {kind!r}")
     p = vae_preset(preset, kind == "graspvae", epochs=epochs, batch_size=batch_size, lr=lr, device=device,
@@ -157,18 +143,6 @@ def run_train_manocnn(data: Path, val: Path | None, out: Path, preset: str, *, h
     The hand layer: see ``hand_layer_for``. With a layer of another topology than the data's (a user's MANO on
     the open-hand synthetic data), only the 21 joints are supervised (said in the log and the run's config).
     """
-    import os
-
-    import torch
-
-    from graspeval.files import sha256_file
-    from uvmodel.hand.layer import hand_layer_for
-    from uvmodel.train.loop import train
-    from uvmodel.train.manocnn_task import MANOCNNTask
-    from uvmodel.train.presets import manocnn_preset
-    from uvmodel.uv import SynthReader
-    from uvmodel.uv.mapper import UVMapper
-
     data_model = SynthReader(data).hand_model
     layer = hand_layer_for(data_model, hand_model, mano_dir)
     p = manocnn_preset(preset, layer.n_shape, epochs=epochs, batch_size=batch_size, lr=lr, device=device, seed=seed,

@@ -10,8 +10,14 @@ from dataclasses import asdict, dataclass
 import numpy as np
 import torch
 
+from graspeval.assets.hands import load_topology
+from graspeval.metrics import mpjpe, mpvpe
+from uvmodel.data.sdf import load_or_compute_sdf, sdf_lookup, surface_samples
 from uvmodel.nets.graspvae import GraspVAE, GraspVAEConfig
 from uvmodel.train import losses
+from uvmodel.uv.camera import uvd_to_xyz
+from uvmodel.uv.dataset import DataConfig, HandObjectDataset, library_mesh
+from uvmodel.uv.mapper import UVMapper
 
 __all__ = ["PENE_REGIONS", "VAEDataset", "VAETask", "VAEWeights"]
 
@@ -33,9 +39,6 @@ class VAEWeights:
 @functools.lru_cache(maxsize=64)
 def _object_points(object_id: str, n: int, objects: str | None) -> np.ndarray:
     """(n, 3) metres, model frame: the object's surface samples (seeded by its id, the same every call)."""
-    from uvmodel.data.sdf import surface_samples
-    from uvmodel.uv.dataset import library_mesh
-
     mesh = library_mesh(objects, object_id)
     if mesh is None:
         raise ValueError(f"object_id: {object_id!r} is not in the object library")
@@ -57,9 +60,6 @@ class VAEDataset(torch.utils.data.Dataset):
 
     def __init__(self, reader, mapper, image_size: int, maps: dict | None = None, noise: float = 0.02,
                  n_points: int = 512, seed: int = 0, with_contact: bool = False) -> None:
-        from graspeval.assets.hands import load_topology
-        from uvmodel.uv import DataConfig, HandObjectDataset
-
         self.base = HandObjectDataset(reader, DataConfig(image_size=image_size, uv_resolution=mapper.resolution,
                                                          augment=None, texture_target=False, seed=seed),
                                       mapper=mapper)
@@ -87,8 +87,6 @@ class VAEDataset(torch.utils.data.Dataset):
         self.epoch = int(epoch)
 
     def __getitem__(self, index: int) -> dict:
-        from uvmodel.uv.camera import uvd_to_xyz
-
         item = self.base[self.indices[index]]
         P, M = item["P"], item["M"]
         if self.maps is not None:
@@ -129,9 +127,6 @@ class VAETask:
     def __init__(self, config: GraspVAEConfig, image_size: int, weights: VAEWeights = VAEWeights(),
                  pene_region: str = "contact", hand_model: str = "openhand-right", mapper=None,
                  preset: str = "", data: dict | None = None) -> None:
-        from graspeval.assets.hands import load_topology
-        from uvmodel.uv.mapper import UVMapper
-
         if pene_region not in PENE_REGIONS:
             raise ValueError(f"pene_region: expected one of {PENE_REGIONS}, got {pene_region!r}")
         self.config, self.image_size, self.weights, self.pene_region = config, image_size, weights, pene_region
@@ -154,9 +149,6 @@ class VAETask:
         ``load_or_compute_sdf``, and kept here per object and dtype)."""
         key = (object_id, dtype)
         if key not in self._sdfs:
-            from uvmodel.data.sdf import load_or_compute_sdf
-            from uvmodel.uv.dataset import library_mesh
-
             v, f = library_mesh(None, object_id)
             self._sdfs[key] = load_or_compute_sdf(np.asarray(v), np.asarray(f)).to_torch(dtype)
         return self._sdfs[key]
@@ -168,8 +160,6 @@ class VAETask:
         region: optional (B, V) bool: only these vertices are looked up (the contact region: what makes the
         inside test cheap); the others get +inf (outside), so a penetration loss over the region is unchanged.
         """
-        from uvmodel.data.sdf import sdf_lookup
-
         if region is None:
             local = (verts - object_pose[:, None, :3, 3]) @ object_pose[:, :3, :3]  # camera -> model frame
             out = torch.empty(verts.shape[:2], dtype=verts.dtype, device=verts.device)
@@ -191,8 +181,6 @@ class VAETask:
         return out.index_put((b, v), values)
 
     def decode_verts(self, uv: torch.Tensor, K: torch.Tensor, root: torch.Tensor) -> torch.Tensor:
-        from uvmodel.uv.camera import uvd_to_xyz
-
         return uvd_to_xyz(self.mapper.map_to_mesh(uv), K, (self.image_size, self.image_size), root)
 
     def loss(self, model, batch: dict) -> tuple[torch.Tensor, dict[str, float]]:
@@ -212,8 +200,6 @@ class VAETask:
     def validate(self, model, dataset) -> dict[str, float]:
         """MPJPE (absolute, root-relative), MPVPE in cm and the mean penetration (L_pene, all vertices, mm)
         of the decoded means (z = mu) with the wrist depth P_hat is decoded with."""
-        from graspeval.metrics import mpjpe, mpvpe
-
         device = next(model.parameters()).device
         pv, gv, gj, pene = [], [], [], []
         for batch in torch.utils.data.DataLoader(dataset, batch_size=16, shuffle=False):

@@ -13,6 +13,7 @@ from typing import Callable, Protocol
 
 import numpy as np
 import torch
+from tqdm import tqdm
 
 from uvmodel.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 
@@ -144,7 +145,7 @@ class _History:
         self.plot(rows)
 
     def plot(self, rows: list[dict]) -> None:
-        import matplotlib
+        import matplotlib  # lazy (0.5 s with pyplot): only a finished epoch draws
 
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
@@ -275,6 +276,4 @@ def train(task: Task, train_set, val_set, config: TrainConfig, run_dir: str | Pa
 
 
 def _progress(total: int, done: int, desc: str, enabled: bool):
-    from tqdm import tqdm
-
     return tqdm(total=total, initial=done, desc=desc, disable=not enabled, leave=False, dynamic_ncols=True)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import kornia
 import torch
 
 from uvmodel.checks import check_shape
@@ -115,8 +116,6 @@ def ssim_loss(x: torch.Tensor, y: torch.Tensor, window: int = 11) -> torch.Tenso
     Args:
         x, y: (B, C, H, W) float in [0, 1].
     """
-    import kornia
-
     check_shape("x", x, ("B", "C", "H", "W"))
     check_shape("y", y, tuple(x.shape))
     return 1.0 - kornia.metrics.ssim(x, y, window, max_val=1.0).mean()

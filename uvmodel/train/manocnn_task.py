@@ -8,9 +8,12 @@ from dataclasses import asdict, dataclass
 import numpy as np
 import torch
 
-from uvmodel.uv.decode import object_hint
+from graspeval.assets.hands import load_topology
+from graspeval.metrics import mpjpe, mpvpe
 from uvmodel.nets.manocnn import MANOCNN, MANOCNNConfig, hand_from_params
+from uvmodel.nets.rgb2uv import load_backbone_weights
 from uvmodel.train import losses
+from uvmodel.uv.decode import object_hint
 
 __all__ = ["MANOCNNTask", "MANOCNNWeights", "supervision"]
 
@@ -45,8 +48,6 @@ class MANOCNNTask:
 
     def __init__(self, net: MANOCNNConfig, layer, data_model: str = "openhand-right",
                  weights: MANOCNNWeights = MANOCNNWeights(), preset: str = "", backbone_weights=None) -> None:
-        from graspeval.assets.hands import load_topology
-
         if layer.n_shape != net.n_shape:
             raise ValueError(f"net.n_shape: expected the hand layer's {layer.n_shape} shape coefficients, "
                              f"got {net.n_shape}")
@@ -56,8 +57,6 @@ class MANOCNNTask:
         self.topology = load_topology(data_model)
 
     def build_model(self) -> MANOCNN:
-        from uvmodel.nets.rgb2uv import load_backbone_weights
-
         model = MANOCNN(self.net)
         if self.backbone_weights is not None:
             load_backbone_weights(model, self.backbone_weights)
@@ -88,8 +87,6 @@ class MANOCNNTask:
     def validate(self, model, dataset) -> dict[str, float]:
         """MPJPE (absolute, root-relative) and, with the data's topology, MPVPE in cm, in the net's root mode;
         ``score`` is the root-relative MPJPE in cm (RGB2UV's score)."""
-        from graspeval.metrics import mpjpe, mpvpe
-
         device = next(model.parameters()).device
         pv, pj, gv, gj = [], [], [], []
         for batch in torch.utils.data.DataLoader(dataset, batch_size=16, shuffle=False):

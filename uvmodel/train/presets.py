@@ -3,16 +3,13 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from typing import TYPE_CHECKING
 
+from uvmodel.nets.graspvae import GraspVAEConfig
+from uvmodel.nets.manocnn import MANOCNNConfig
 from uvmodel.nets.rgb2uv import RGB2UVConfig
 from uvmodel.train.loop import TrainConfig
 from uvmodel.train.rgb2uv_task import LossWeights
 from uvmodel.uv.augment import AugmentConfig
-
-if TYPE_CHECKING:
-    from uvmodel.nets.graspvae import GraspVAEConfig
-    from uvmodel.nets.manocnn import MANOCNNConfig
 
 __all__ = ["PRESET_NAMES", "MANOCNNPreset", "Preset", "VAEPreset", "manocnn_preset", "rgb2uv_preset", "vae_preset"]
 
@@ -71,35 +68,31 @@ class VAEPreset:
     it reads (the matching RGB2UV preset's image size)."""
 
     name: str
-    net: "GraspVAEConfig"
+    net: GraspVAEConfig
     train: TrainConfig
     image_size: int
 
 
-def _vae_presets():
-    from uvmodel.nets.graspvae import GraspVAEConfig
-
-    return {
-        # the paper: latent 128, maps of the paper RGB2UV (256 px, R 256), Adam 1e-4 / 10 at 20, 40, 60
-        "paper": VAEPreset("paper", GraspVAEConfig(uv_resolution=256, latent=128),
-                           TrainConfig(epochs=80, batch_size=64, lr=1e-4, milestones=(20, 40, 60)), 256),
-        # maps of the cpu RGB2UV (64 px crops, R 32)
-        # (decoder 128-64-32-32: with the ResNet18 encoder the float16 file stays under 25 MB)
-        "cpu": VAEPreset("cpu", GraspVAEConfig(uv_resolution=32, latent=128, object_points=512,
-                                               decoder_channels=(128, 64, 32, 32)),
-                         TrainConfig(epochs=10, batch_size=32, lr=1e-3, milestones=(8,), checkpoint_every=50), 64),
-        "tiny": VAEPreset("tiny", GraspVAEConfig(uv_resolution=16, latent=16, object_points=64,
-                                                 object_features=32, decoder_channels=(16, 16, 8, 8)),
-                          TrainConfig(epochs=2, batch_size=4, lr=1e-3, steps_per_epoch=3, checkpoint_every=2), 64),
-    }
+_VAE = {
+    # the paper: latent 128, maps of the paper RGB2UV (256 px, R 256), Adam 1e-4 / 10 at 20, 40, 60
+    "paper": VAEPreset("paper", GraspVAEConfig(uv_resolution=256, latent=128),
+                       TrainConfig(epochs=80, batch_size=64, lr=1e-4, milestones=(20, 40, 60)), 256),
+    # maps of the cpu RGB2UV (64 px crops, R 32)
+    # (decoder 128-64-32-32: with the ResNet18 encoder the float16 file stays under 25 MB)
+    "cpu": VAEPreset("cpu", GraspVAEConfig(uv_resolution=32, latent=128, object_points=512,
+                                           decoder_channels=(128, 64, 32, 32)),
+                     TrainConfig(epochs=10, batch_size=32, lr=1e-3, milestones=(8,), checkpoint_every=50), 64),
+    "tiny": VAEPreset("tiny", GraspVAEConfig(uv_resolution=16, latent=16, object_points=64,
+                                             object_features=32, decoder_channels=(16, 16, 8, 8)),
+                      TrainConfig(epochs=2, batch_size=4, lr=1e-3, steps_per_epoch=3, checkpoint_every=2), 64),
+}
 
 
 def vae_preset(name: str, conditioned: bool, **overrides) -> VAEPreset:
     """The named GraspVAE (``conditioned``) or Hand Only preset, loop options overridden as ``rgb2uv_preset``."""
-    presets = _vae_presets()
-    if name not in presets:
+    if name not in _VAE:
         raise ValueError(f"--preset: expected one of {', '.join(PRESET_NAMES)}, got {name!r}")
-    p = presets[name]
+    p = _VAE[name]
     train = replace(p.train, **{k: v for k, v in overrides.items() if v is not None})
     return replace(p, train=train, net=replace(p.net, conditioned=conditioned))
 
@@ -111,7 +104,7 @@ class MANOCNNPreset:
     pipeline's UV resolution; the maps themselves are not used)."""
 
     name: str
-    net: "MANOCNNConfig"
+    net: MANOCNNConfig
     train: TrainConfig
     augment: AugmentConfig | None
     rgb2uv: RGB2UVConfig
@@ -120,8 +113,6 @@ class MANOCNNPreset:
 def manocnn_preset(name: str, n_shape: int, **overrides) -> MANOCNNPreset:
     """The MANO CNN counterpart of ``rgb2uv_preset(name)``: its backbone, image size, root mode, loop options
     and augmentation; ``n_shape`` is the hand layer's shape count. Overrides as ``rgb2uv_preset``."""
-    from uvmodel.nets.manocnn import MANOCNNConfig
-
     p = rgb2uv_preset(name, **overrides)
     hidden = 64 if name == "tiny" else 512
     net = MANOCNNConfig(p.net.backbone, p.net.image_size, n_shape, hidden, p.net.root, p.net.root_scale_m)

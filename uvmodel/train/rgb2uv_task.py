@@ -8,9 +8,14 @@ from dataclasses import asdict, dataclass
 import numpy as np
 import torch
 
-from uvmodel.uv.decode import decode_hand, object_hint
-from uvmodel.nets.rgb2uv import RGB2UV, RGB2UVConfig
+from graspeval.assets.hands import load_topology
+from graspeval.metrics import contact_iou, mpjpe, mpvpe
+from uvmodel.checkpoint import load_checkpoint, model_from_checkpoint
+from uvmodel.nets.rgb2uv import RGB2UV, RGB2UVConfig, load_backbone_weights
 from uvmodel.train import losses
+from uvmodel.uv.decode import decode_batch, decode_hand, object_hint
+from uvmodel.uv.mapper import UVMapper
+from uvmodel.uv.texture_render import texture_loss_inputs
 
 __all__ = ["LossWeights", "RGB2UVTask", "validate_rgb2uv"]
 
@@ -46,9 +51,6 @@ class RGB2UVTask:
 
     def __init__(self, net: RGB2UVConfig, weights: LossWeights = LossWeights(), hand_model: str = "openhand-right",
                  mapper=None, preset: str = "", backbone_weights=None, mano_dir=None, init=None) -> None:
-        from graspeval.assets.hands import load_topology
-        from uvmodel.uv.mapper import UVMapper
-
         self.net, self.weights, self.hand_model, self.preset = net, weights, hand_model, preset
         self.backbone_weights = backbone_weights
         self.init = init  # an RGB2UV checkpoint whose weights the network starts from (fine-tuning)
@@ -56,14 +58,10 @@ class RGB2UVTask:
         self.topology = load_topology(hand_model, mano_dir)
 
     def build_model(self) -> RGB2UV:
-        from uvmodel.nets.rgb2uv import load_backbone_weights
-
         model = RGB2UV(self.net)
         if self.backbone_weights is not None:
             load_backbone_weights(model, self.backbone_weights)
         if self.init is not None:
-            from uvmodel.checkpoint import load_checkpoint, model_from_checkpoint
-
             start = model_from_checkpoint(load_checkpoint(self.init, "rgb2uv"), self.init, RGB2UVConfig, RGB2UV,
                                           "RGB2UV")
             if start.config != self.net:
@@ -80,8 +78,6 @@ class RGB2UVTask:
         return record
 
     def loss(self, model, batch: dict) -> tuple[torch.Tensor, dict[str, float]]:
-        from uvmodel.uv.texture_render import texture_loss_inputs
-
         w, S = self.weights, self.net.image_size
         mapper = self.mapper.to(batch["image"].device)
         out = model(batch["image"], object_hint(batch["object_centre"], batch["K"], S))
@@ -109,10 +105,6 @@ class RGB2UVTask:
 def validate_rgb2uv(model, dataset, mapper, topology, image_size: int, root: str, batch_size: int = 16) -> dict:
     """MPJPE (absolute and root-relative), MPVPE (cm) and contact IoU of ``model`` on ``dataset`` in ``root``
     mode, with graspeval's metric functions; ``score`` is the root-relative MPJPE in cm."""
-    from graspeval.metrics import contact_iou, mpjpe, mpvpe
-
-    from uvmodel.uv.decode import decode_batch
-
     device = next(model.parameters()).device
     mapper = mapper.to(device)
     loader = torch.utils.data.DataLoader(dataset, batch_size=batch_size, shuffle=False)

@@ -6,6 +6,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from graspeval.geometry.distance import surface_distance
+
 __all__ = ["ContactTerms", "contact_terms", "grow_region"]
 
 
@@ -36,8 +38,6 @@ def contact_terms(hand_verts: np.ndarray, obj, vertex_ids: np.ndarray | None = N
         ContactTerms with ids into ``hand_verts``; equal to the whole-hand result whenever the
         region holds every contact vertex.
     """
-    from graspeval.geometry.distance import surface_distance
-
     hand_verts = np.asarray(hand_verts, dtype=np.float64)
     if hand_verts.ndim != 2 or hand_verts.shape[1] != 3:
         raise ValueError(f"hand_verts: expected shape (V, 3), got {hand_verts.shape}")

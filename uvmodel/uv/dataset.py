@@ -10,9 +10,12 @@ from typing import Protocol
 
 import numpy as np
 import torch
+from PIL import Image, ImageDraw
 
+from graspeval.assets.objects import ObjectLibrary, UnknownObjectError
 from uvmodel.uv.augment import AugmentConfig, View, colour_jitter, crop_view, draw_view_params, hand_box, warp_image
 from uvmodel.uv.camera import UVDConfig
+from uvmodel.uv.mapper import UVMapper
 from uvmodel.uv.maps import TextureConfig, contact_map, coordinate_map, texture_map
 
 __all__ = ["SAMPLE_KEYS", "DataConfig", "HandObjectDataset", "RawSample", "SampleReader", "SynthReader", "library_mesh",
@@ -124,8 +127,6 @@ class SynthReader:
         return len(self.records)
 
     def read(self, index: int) -> RawSample:
-        from PIL import Image
-
         rec = self.records[index]
         image = np.array(Image.open(self.root / rec["image"]).convert("RGB"))
         seg = np.array(Image.open(self.root / rec["mask"]))
@@ -139,8 +140,6 @@ class SynthReader:
 
 @functools.lru_cache(maxsize=64)
 def library_mesh(objects: str | None, object_id: str) -> tuple[np.ndarray, np.ndarray] | None:
-    from graspeval.assets.objects import UnknownObjectError
-
     try:
         obj = _library(objects).get(object_id)
     except UnknownObjectError:
@@ -150,8 +149,6 @@ def library_mesh(objects: str | None, object_id: str) -> tuple[np.ndarray, np.nd
 
 @functools.lru_cache(maxsize=4)
 def _library(objects: str | None):
-    from graspeval.assets.objects import ObjectLibrary
-
     return ObjectLibrary() if objects is None else ObjectLibrary(Path(objects))
 
 
@@ -178,8 +175,6 @@ class HandObjectDataset(torch.utils.data.Dataset):
     """
 
     def __init__(self, reader: SampleReader, config: DataConfig = DataConfig(), mapper=None) -> None:
-        from uvmodel.uv.mapper import UVMapper
-
         self.reader, self.config, self.epoch = reader, config, 0
         self.mapper = mapper if mapper is not None else UVMapper(reader.hand_model, config.uv_resolution)
         if self.mapper.resolution != config.uv_resolution:
@@ -276,8 +271,6 @@ _FINGER_RGB = [(200, 40, 40), (230, 150, 30), (40, 160, 60), (40, 90, 200), (150
 
 def _sheet_row(item: dict, tile: int) -> np.ndarray:
     """image + projected joints | hand mask over image | P as colours | M_con | texture, each tile x tile."""
-    from PIL import Image, ImageDraw
-
     def up(chw: torch.Tensor) -> Image.Image:
         arr = (chw.clamp(0, 1).permute(1, 2, 0).numpy() * 255).astype(np.uint8)
         arr = np.repeat(arr, 3, axis=2) if arr.shape[2] == 1 else arr
@@ -305,8 +298,6 @@ def write_sample_sheet(dataset: HandObjectDataset, indices: list[int], epochs: l
     """A PNG with one row per (index, epoch): the image with the joints projected with the item's K,
     the hand mask (green) over the image, P as (u, v, d) * 0.5 + 0.5 colours, M_con (white on the
     grey atlas) and the visible texture. Restores the dataset's epoch afterwards."""
-    from PIL import Image
-
     saved, rows = dataset.epoch, []
     try:
         for index in indices:

@@ -17,6 +17,7 @@ import os
 from pathlib import Path
 
 import numpy as np
+import xatlas
 
 from graspeval.assets.hands import HandModelData, load_hand_model
 
@@ -41,8 +42,6 @@ def generate_uv_atlas(v_template: np.ndarray, faces: np.ndarray) -> tuple[np.nda
         vt (T, 2) float32 UVs in [0, 1], T >= V (seams duplicate vertices); ft (F, 3) int32,
         row for row with ``faces``, each UV corner a copy of the same mesh vertex.
     """
-    import xatlas
-
     v_template, faces = np.asarray(v_template, np.float64), np.asarray(faces, np.int64)
     if v_template.ndim != 2 or v_template.shape[1] != 3 or faces.ndim != 2 or faces.shape[1] != 3:
         raise ValueError(f"v_template, faces: expected shapes (V, 3) and (F, 3), got {v_template.shape}, {faces.shape}")
@@ -72,8 +71,6 @@ def atlas_hash(vt: np.ndarray, ft: np.ndarray) -> str:
 
 
 def _cache_key(v_template: np.ndarray, faces: np.ndarray) -> str:
-    import xatlas
-
     h = hashlib.sha256()
     for a in (np.asarray(v_template, np.float64), np.asarray(faces, np.int64)):
         h.update(str(a.shape).encode())

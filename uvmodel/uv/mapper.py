@@ -14,7 +14,8 @@ import torch
 from graspeval import paths
 from graspeval.assets.hands import HandModelData
 from uvmodel.checks import FLOAT, check_shape
-from uvmodel.uv import stencil
+from uvmodel.render import rasterize
+import uvmodel.uv.stencil as stencil
 from uvmodel.uv.generated_atlas import atlas_hash, uv_hand_model, with_generated_atlas
 
 __all__ = ["CACHE_VERSION", "SAMPLING", "UVAtlas", "UVMapper", "build_atlas", "default_cache_dir"]
@@ -71,8 +72,6 @@ class UVAtlas:
 
 def _rasterise_uv(vt: np.ndarray, ft: np.ndarray, res: int) -> tuple[np.ndarray, np.ndarray]:
     """Triangle and barycentrics per texel centre, with the image rasteriser on (u R, (1 - v) R, 1)."""
-    from uvmodel.render import rasterize
-
     verts = torch.tensor(np.c_[vt[:, 0] * res, (1.0 - vt[:, 1]) * res, np.ones(len(vt))])[None]
     eye = torch.eye(3, dtype=torch.float64)[None]
     frags = rasterize(verts, torch.tensor(np.array(ft), dtype=torch.long), eye, (res, res))

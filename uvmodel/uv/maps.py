@@ -8,7 +8,11 @@ import numpy as np
 import torch
 import torch.nn.functional as nnf
 
+from graspeval.geometry.distance import surface_distance
+from graspeval.metrics.contact import contact_vertices
+from graspeval.metrics.penetration import ObjectGeometry
 from uvmodel.checks import check_shape
+from uvmodel.render import project, rasterize
 from uvmodel.uv.camera import UVDConfig, uvd_to_xyz, xyz_to_uvd
 from uvmodel.uv.mapper import UVMapper
 
@@ -66,10 +70,6 @@ def contact_labels(hand_verts: np.ndarray, obj_verts: np.ndarray, obj_faces: np.
     Returns:
         (V,) bool.
     """
-    from graspeval.metrics.penetration import ObjectGeometry
-    from graspeval.geometry.distance import surface_distance
-    from graspeval.metrics.contact import contact_vertices
-
     obj = ObjectGeometry(obj_verts, obj_faces)
     hand_verts = np.asarray(hand_verts, dtype=np.float64)
     dist = surface_distance(hand_verts, obj.surface, max_distance_m=threshold_m).distance
@@ -130,8 +130,6 @@ class TextureMap:
 
 def _texel_visibility(mapper, verts, K, image_size, occluders, config):
     """(B, R, R) bool visibility and (B, R, R, 2) pixel positions of every texel's surface point."""
-    from uvmodel.render import project, rasterize
-
     faces = mapper.faces
     scene_v, scene_f = verts, faces
     if occluders is not None:

@@ -7,6 +7,8 @@ from dataclasses import dataclass
 import torch
 
 from uvmodel.checks import check_shape
+from uvmodel.render import interpolate, rasterize, silhouette
+from uvmodel.render import texture as lookup
 from uvmodel.uv.camera import UVDConfig
 from uvmodel.uv.maps import mesh_from_coordinate_map
 from uvmodel.uv.mapper import UVMapper
@@ -40,9 +42,6 @@ def render_textured(mapper: UVMapper, verts: torch.Tensor, texture: torch.Tensor
     Returns:
         TextureRender; differentiable in ``texture`` and ``verts`` (through the barycentrics).
     """
-    from uvmodel.render import interpolate, rasterize
-    from uvmodel.render import texture as lookup
-
     check_shape("verts", verts, ("B", mapper.n_verts, 3))
     check_shape("texture", texture, (verts.shape[0], 3, "R", "R"))
     frags = rasterize(verts, mapper.faces, K, image_size)
@@ -68,8 +67,6 @@ def texture_loss_inputs(mapper: UVMapper, P: torch.Tensor, texture: torch.Tensor
     Returns:
         (render of the predicted mesh, S_gt (B, 1, H, W) float 0/1, the masked image I . S_gt).
     """
-    from uvmodel.render import rasterize, silhouette
-
     check_shape("image", image, ("B", 3, "H", "W"))
     size = tuple(image.shape[2:])
     verts = mesh_from_coordinate_map(mapper, P, K, size, root_depth, config)
