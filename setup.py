@@ -4,7 +4,8 @@
 installed as the package ``uvgrasp_assets`` (graspeval.paths finds it with importlib.resources). Only
 what the code reads at run time is shipped: the hand models and the object library with its convex
 decompositions, textures and licence notes; not the demo split, the reports, the build scripts or the
-trained checkpoints (assets/models, 25 MB: a checkout's; graspeval users should not carry them).
+trained checkpoints (assets/models, 25 MB: a checkout's; graspeval users should not carry them), only the
+notes on them that `uvmodel benchmark` quotes in its table (assets/models/table_notes.md).
 """
 
 from setuptools import find_packages, setup
@@ -14,6 +15,7 @@ ASSET_FILES = [
     "hands/README.md", "hands/*.npz", "hands/*.png",
     "objects/README.md", "objects/*/meta.json", "objects/*/mesh.npz", "objects/*/texture.jpg",
     "objects/*/convex.npz", "objects/*/convex.json",
+    "models/table_notes.md",
 ]
 
 setup(

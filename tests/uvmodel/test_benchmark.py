@@ -12,8 +12,9 @@ from pathlib import Path
 
 import pytest
 
-from uvmodel.infer.benchmark import (BenchmarkConfig, BenchmarkError, ROWS, find_models, parse_options,
-                                     pattern_checks, run_benchmark)
+from uvmodel.infer.benchmark import BenchmarkConfig, BenchmarkError, find_models, parse_options, run_benchmark
+from uvmodel.infer.benchmark_stats import ROWS, pattern_checks
+from uvmodel.infer.benchmark_table import TABLE_NOTES, read_notes
 from uvmodel.infer.fit import FitConfig
 from uvmodel.infer.refine import RefineConfig
 
@@ -66,6 +67,20 @@ def test_pattern_checks_follow_the_paired_intervals():
     assert checks[("manofit-rgb2uv", "pd_mm")]["observed"] == "higher" and not checks[("manofit-rgb2uv", "pd_mm")]["holds"]
     assert checks[("rgb2uv", "contact_iou")]["holds"] is True
     assert checks[("manocnn-rgb2uv", "sd_cm")]["paper"] == "-20 %"  # 3.28 vs 4.08 in PAPER.md
+
+
+def test_every_note_a_check_can_name_is_in_the_notes_file(tmp_path):
+    """The checks name their note; the words live beside the checkpoints (assets/models/table_notes.md)."""
+    def ci(low, high):
+        return {"mean": (low + high) / 2, "low": low, "high": high, "rel": None}
+    pairs = {p: {k: ci(-0.5, 0.5) for k in ("mpjpe_cm", "mpvpe_cm", "pd_mm", "siv_cm3", "sd_cm")} for p in
+             ("rgb2uv-handonly", "rgb2uv-handobject", "manocnn-rgb2uv", "manofit-rgb2uv", "manocnn-handonly",
+              "manofit-handonly")}
+    checks = pattern_checks({"paired": pairs, "rows": []})  # nothing holds: every check names its note
+    notes = read_notes(TABLE_NOTES)
+    assert {c["reason"] for c in checks} <= set(notes) and all(notes.values())
+    (tmp_path / "notes.md").write_text("# title\n\nwhat the file is\n\n## one (where)\n\nfirst\nline\n\n## two\nsecond\n")
+    assert read_notes(tmp_path / "notes.md") == {"one": "first line", "two": "second"}
 
 
 @pytest.fixture(scope="module")
