@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from pathlib import Path
 
 import torch
+
+from graspeval.files import atomic_write
 
 __all__ = ["CHECKPOINT_FORMAT", "CheckpointError", "load_checkpoint", "load_weights_only", "model_from_checkpoint",
            "save_checkpoint"]
@@ -48,20 +48,9 @@ def save_checkpoint(path: str | Path, *, kind: str, config: dict, model: dict, *
         kind: the network ("rgb2uv", "graspvae", ...). config: JSON-ready dict (network, preset, data).
         model: the model's state dict. extra: optimiser state, counters (tensors, numbers, strings only).
     """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     payload = {"format": CHECKPOINT_FORMAT, "kind": kind, "config": json.dumps(config, sort_keys=True),
                "model": model, **extra}
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-", suffix=".pt")
-    os.close(fd)
-    try:
-        torch.save(payload, tmp)
-        os.chmod(tmp, 0o644)  # mkstemp makes owner-only files; a checkpoint is meant to be shared
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-    return path
+    return atomic_write(path, lambda tmp: torch.save(payload, tmp))
 
 
 def load_checkpoint(path: str | Path, kind: str | None = None) -> dict:

@@ -114,6 +114,6 @@ def test_a_worker_error_reaches_the_caller_and_stops_the_pool(tmp_path):
     with pytest.raises(KeyError, match="no_such_object") as info:
         write_dataset(tmp_path, config, workers=2)
     assert any("in a synth worker on ('bank', 'no_such_object')" in note for note in info.value.__notes__)
-    assert not list(tmp_path.rglob(".tmp-*"))  # the terminated worker removed its partial file, if any
+    assert not list(tmp_path.rglob("*.tmp*"))  # the terminated worker removed its partial file, if any
     with pytest.raises(ValueError, match="workers: expected >= 1"):
         write_dataset(tmp_path, config, workers=0)

@@ -4,7 +4,6 @@ their depth inside a hand."""
 from __future__ import annotations
 
 import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -14,6 +13,7 @@ import torch.nn.functional as nnf
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
+from graspeval.files import atomic_write
 from graspeval.geometry.distance import closest_points_on_triangles
 from graspeval.geometry.inside import contains
 from graspeval.physics.decompose import mesh_hash
@@ -155,11 +155,7 @@ def load_or_compute_sdf(vertices: np.ndarray, faces: np.ndarray, config: SDFConf
         with np.load(path, allow_pickle=False) as data:
             return SDFGrid(data["values"], data["lo"], data["hi"])
     grid = compute_sdf_grid(vertices, faces, config)
-    folder.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=folder, suffix=".tmp.npz")
-    os.close(fd)
-    np.savez(tmp, values=grid.values, lo=grid.lo, hi=grid.hi)
-    os.replace(tmp, path)
+    atomic_write(path, lambda tmp: np.savez(tmp, values=grid.values, lo=grid.lo, hi=grid.hi))
     return grid
 
 

@@ -7,9 +7,10 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from graspeval.assets.objects import DEXYCB_OBJECT_IDS
+from graspeval.files import atomic_write_text
 from uvmodel.data.synth_files import write_card, write_gt, write_index
 from uvmodel.data.synth_pool import write_samples_in_pool
-from uvmodel.data.synth_samples import (HAND_MODEL, LABEL_KEYS, SynthConfig, atomic_write, load_assets, load_bank,
+from uvmodel.data.synth_samples import (HAND_MODEL, LABEL_KEYS, SynthConfig, load_assets, load_bank,
                                         make_sample, plan_samples, sample_id, torch_threads)
 
 __all__ = ["SynthConfig", "SynthSummary", "write_dataset", "sample_id", "LABEL_KEYS", "HAND_MODEL"]
@@ -92,4 +93,4 @@ def _check_or_write_config(out: Path, config: SynthConfig) -> None:
                          f"use a new --out or the same options")
     out.mkdir(parents=True, exist_ok=True)
     if not path.is_file():
-        atomic_write(path, lambda p: p.write_text(record))
+        atomic_write_text(path, record)

@@ -9,8 +9,9 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
+from graspeval.files import atomic_write_text
 from graspeval.io.schema import write_hand_set
-from uvmodel.data.synth_samples import HAND_MODEL, atomic_write, grasp_seed, sample_id
+from uvmodel.data.synth_samples import HAND_MODEL, grasp_seed, sample_id
 from uvmodel.data.synth_sd import SYNTH_SD_RULE
 
 __all__ = ["LAYOUT", "write_card", "write_contact_sheet", "write_gt", "write_index"]
@@ -39,7 +40,7 @@ def write_index(out: Path, plan: list[tuple[str, int]], config) -> dict[str, int
                 "image": f"images/{sample_id(i)}.{config.image_format}", "mask": f"masks/{sample_id(i)}.png",
                 "labels": f"labels/{sample_id(i)}.npz"} for i, (oid, k) in enumerate(plan)]
     text = json.dumps({"n": len(records), "size": config.size, "seed": config.seed, "samples": records}, indent=1)
-    atomic_write(out / "index.json", lambda p: p.write_text(text + "\n"))
+    atomic_write_text(out / "index.json", text + "\n")
     return dict(sorted(Counter(oid for oid, _ in plan).items()))
 
 
@@ -126,7 +127,7 @@ def write_card(out: Path, config, counts: dict[str, int]) -> Path:
         *_grasp_rows(out, counts), "",
     ]
     path = out / "card.md"
-    atomic_write(path, lambda p: p.write_text("\n".join(lines)))
+    atomic_write_text(path, "\n".join(lines))
     return path
 
 

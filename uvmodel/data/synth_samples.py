@@ -1,4 +1,4 @@
-"""One sample of `uvmodel synth`: the plan, grasp banks, the render and labels of a sample, atomic file writes.
+"""One sample of `uvmodel synth`: the plan, grasp banks, the render and labels of a sample (written atomically).
 
 Shared by the dataset writer (``uvmodel.data.synth``) and its worker pool (``uvmodel.data.synth_pool``),
 which both import this module and nothing of each other.
@@ -9,8 +9,6 @@ from __future__ import annotations
 import contextlib
 import functools
 import json
-import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -20,12 +18,13 @@ from PIL import Image
 from scipy.spatial.transform import Rotation
 
 from graspeval.assets.objects import ObjectLibrary
+from graspeval.files import atomic_write
 from graspeval.paths import HANDS_DIR
 from uvmodel.data.grasps import GraspSynthConfig, synthesize_grasps
 from uvmodel.data.scene import SceneConfig, render_scene, textured_mesh
 from uvmodel.hand import HandLayer
 
-__all__ = ["CONTACT_M", "HAND_MODEL", "LABEL_KEYS", "SPLIT_SEED_OFFSET", "SynthConfig", "atomic_write",
+__all__ = ["CONTACT_M", "HAND_MODEL", "LABEL_KEYS", "SPLIT_SEED_OFFSET", "SynthConfig",
            "grasp_bank", "grasp_seed", "load_assets", "load_bank", "make_sample", "plan_samples", "sample_id",
            "torch_threads"]
 
@@ -68,20 +67,6 @@ class SynthConfig:
 
 def sample_id(index: int) -> str:
     return f"{index:06d}"
-
-
-def atomic_write(path: Path, write) -> None:
-    """``write(tmp_path)`` then rename onto ``path``: a reader never sees a partial file."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-", suffix=path.suffix)
-    os.close(fd)
-    try:
-        write(Path(tmp))
-        os.chmod(tmp, 0o644)  # mkstemp makes owner-only files; a dataset is meant to be shared
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
 
 
 def plan_samples(config: SynthConfig) -> list[tuple[str, int]]:

@@ -42,13 +42,13 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from graspeval.evaluate import EvaluateConfig, evaluate
-from graspeval.files import sha256_file
+from graspeval.files import atomic_write_text, sha256_file
 from graspeval.io.schema import read_hand_set, write_hand_set
 from uvmodel.infer.benchmark_stats import BENCHMARK_FORMAT, ROW_LABEL, ROWS, build_table
 from uvmodel.infer.benchmark_table import write_table
 from uvmodel.infer.fit import FitConfig, run_fit
 from uvmodel.infer.predict import run_predict
-from uvmodel.infer.records import cast_option, changed_keys, write_json_atomic
+from uvmodel.infer.records import cast_option, changed_keys
 from uvmodel.infer.refine import RefineConfig, run_refine
 from uvmodel.train import commands
 
@@ -395,7 +395,7 @@ def run_benchmark(data: Path, models_dir: Path | None, out: Path, config: Benchm
         raise BenchmarkError(f"--out: {out} holds a benchmark of other inputs or settings ({', '.join(diff)} "
                              "differ); use another folder")
     timings = json.loads(path.read_text()).get("seconds", {}) if path.is_file() else {}
-    write_json_atomic(path, {**record, "seconds": timings})
+    atomic_write_text(path, json.dumps({**record, "seconds": timings}, indent=1) + "\n")
     run_data, run_gt = (data, gt) if config.n is None else _subset(data, gt, out, config.n)
     if config.n is not None:  # the reference rows on the same samples
         ids = [r["id"] for r in json.loads((run_data / "index.json").read_text())["samples"]]
@@ -406,7 +406,7 @@ def run_benchmark(data: Path, models_dir: Path | None, out: Path, config: Benchm
     timings.update({k: round(v, 1) for k, v in seconds.items()})
     if seconds:
         timings["wall (last run)"] = round(time.perf_counter() - t0, 1)
-    write_json_atomic(path, {**record, "seconds": timings})
+    atomic_write_text(path, json.dumps({**record, "seconds": timings}, indent=1) + "\n")
     names = [r.key for r in ROWS] + list(extra)
     doc = build_table(out, names, config, models, data)
     write_table(out, doc)  # no timings in the table: the same inputs give the same files (benchmark.json has them)

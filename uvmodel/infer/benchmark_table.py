@@ -4,12 +4,13 @@ document, with the notes on particular checkpoints read from the file beside the
 from __future__ import annotations
 
 import csv
+import json
 from pathlib import Path
 from typing import Any, Mapping
 
+from graspeval.files import atomic_write_text
 from graspeval.paths import MODELS_DIR
 from uvmodel.infer.benchmark_stats import COLUMNS, PAPER_CONTACT_IOU, PAPER_KEYS, ROW_LABEL, pattern_checks
-from uvmodel.infer.records import write_json_atomic
 
 __all__ = ["TABLE_NOTES", "read_notes", "write_table"]
 
@@ -57,7 +58,7 @@ def write_table(out: Path, doc: dict[str, Any], notes_file: Path = TABLE_NOTES) 
     if missing:
         raise ValueError(f"{notes_file}: no note {', '.join(missing)} (expected a '## NAME' section for each)")
     doc["checks"] = [{**c, "reason": notes[c["reason"]] if c["reason"] else None} for c in checks]
-    write_json_atomic(out / "table.json", doc)
+    atomic_write_text(out / "table.json", json.dumps(doc, indent=1) + "\n")
     with open(out / "table.csv", "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(["row", "source"] + [f"{k}" for k, *_ in COLUMNS] + [f"{k}_low" for k, *_ in COLUMNS]

@@ -1,15 +1,14 @@
 """The input records of resumable command folders (`uvmodel sweep`'s sweep.json, `uvmodel benchmark`'s
-benchmark.json): written atomically, compared key by key with a rerun's."""
+benchmark.json), compared key by key with a rerun's, and the options they hold, parsed."""
 
 from __future__ import annotations
 
 import json
 import math
-import os
 from pathlib import Path
 from typing import Any, Mapping
 
-__all__ = ["cast_option", "changed_keys", "write_json_atomic"]
+__all__ = ["cast_option", "changed_keys"]
 
 
 def changed_keys(path: Path, record: Mapping[str, Any]) -> list[str]:
@@ -18,14 +17,6 @@ def changed_keys(path: Path, record: Mapping[str, Any]) -> list[str]:
         return []
     old = json.loads(Path(path).read_text())
     return [k for k in record if old.get(k) != record[k]]
-
-
-def write_json_atomic(path: Path, doc: Mapping[str, Any]) -> None:
-    """Write ``doc`` as indented JSON through a temporary file and a rename (never half a file)."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(doc, indent=1) + "\n")
-    os.replace(tmp, path)
 
 
 def cast_option(kind: type, name: str, text: str, where: str) -> Any:

@@ -24,12 +24,12 @@ import numpy as np
 from rich.console import Console
 
 from graspeval.evaluate import EvaluateConfig, evaluate
-from graspeval.files import sha256_file
+from graspeval.files import atomic_write_text, sha256_file
 from graspeval.io.schema import SchemaError
 from graspeval.report.compare import CompareConfig, compare_runs, gate_line, parse_gate
 from graspeval.report.compare_report import write_compare
 from graspeval.report.rundir import load_run
-from uvmodel.infer.records import cast_option, changed_keys, write_json_atomic
+from uvmodel.infer.records import cast_option, changed_keys
 from uvmodel.infer.refine import RefineConfig, run_refine
 
 __all__ = ["SWEEP_FORMAT", "SweepError", "Setting", "parse_grid", "parse_setting", "run_sweep", "settings_of"]
@@ -168,7 +168,7 @@ def run_sweep(vae: Path, maps: Path, data: Path, gt: Path, out: Path, grid: list
         raise SweepError(f"--out: {out} holds a sweep of other inputs ({', '.join(diff)} differ); use another folder")
     record["grid"] = [[n, v] for n, v in grid]
     record["baseline"] = baseline.label
-    write_json_atomic(sweep_json, record)
+    atomic_write_text(sweep_json, json.dumps(record, indent=1) + "\n")
 
     console = Console(stderr=True, quiet=not progress)
     for i, setting in enumerate(settings, 1):

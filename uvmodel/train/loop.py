@@ -15,6 +15,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from graspeval.files import atomic_write
 from uvmodel.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 
 __all__ = ["RunSummary", "Task", "TrainConfig", "TrainingInterrupted", "lr_at", "train"]
@@ -136,12 +137,14 @@ class _History:
     def append(self, row: dict, upto_epoch: int) -> None:
         rows = [r for r in self.rows() if int(r["epoch"]) < upto_epoch] + [{k: str(v) for k, v in row.items()}]
         keys = list(dict.fromkeys(k for r in rows for k in r))
-        tmp = self.path.with_suffix(".tmp")
-        with tmp.open("w", newline="") as fh:
-            writer = csv.DictWriter(fh, fieldnames=keys, restval="")
-            writer.writeheader()
-            writer.writerows(rows)
-        os.replace(tmp, self.path)
+
+        def write(tmp: Path) -> None:
+            with tmp.open("w", newline="") as fh:
+                writer = csv.DictWriter(fh, fieldnames=keys, restval="")
+                writer.writeheader()
+                writer.writerows(rows)
+
+        atomic_write(self.path, write)
         self.plot(rows)
 
     def plot(self, rows: list[dict]) -> None:

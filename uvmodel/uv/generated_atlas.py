@@ -13,13 +13,13 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
-import os
 from pathlib import Path
 
 import numpy as np
 import xatlas
 
 from graspeval.assets.hands import HandModelData, load_hand_model
+from graspeval.files import atomic_write
 
 __all__ = ["ATLAS_VERSION", "ERR_NEEDS_MANO", "XATLAS_OPTIONS", "atlas_hash", "generate_uv_atlas", "uv_hand_model",
            "with_generated_atlas"]
@@ -100,10 +100,7 @@ def with_generated_atlas(data: HandModelData, cache_dir: str | Path | None) -> H
     if vt is None or ft is None or ft.shape != data.faces.shape:
         vt, ft = generate_uv_atlas(data.v_template, data.faces)
         if path is not None:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            tmp = path.with_name(f"{path.stem}.{os.getpid()}.tmp.npz")
-            np.savez(tmp, vt=vt, ft=ft)
-            tmp.replace(path)
+            atomic_write(path, lambda tmp: np.savez(tmp, vt=vt, ft=ft))
     return dataclasses.replace(data, vt=vt, ft=ft)
 
 

@@ -13,6 +13,7 @@ import torch
 
 from graspeval import paths
 from graspeval.assets.hands import HandModelData
+from graspeval.files import atomic_write
 from uvmodel.checks import FLOAT, check_shape
 from uvmodel.render import rasterize
 import uvmodel.uv.stencil as stencil
@@ -138,10 +139,7 @@ def _load_or_build(key: str, cache_dir: str | None, vt_b: bytes, ft_b: bytes, fa
             pass  # a corrupt cache file counts as absent and is rewritten
     atlas = build_atlas(vt, ft, faces, resolution)
     if path is not None:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f"{path.stem}.{os.getpid()}.tmp.npz")
-        np.savez(tmp, **{f: getattr(atlas, f) for f in _FIELDS})
-        tmp.replace(path)
+        atomic_write(path, lambda tmp: np.savez(tmp, **{f: getattr(atlas, f) for f in _FIELDS}))
     return atlas
 
 
