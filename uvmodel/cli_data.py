@@ -3,6 +3,7 @@ grasp-quality, synth, demo-split (registered by ``uvmodel.cli``)."""
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import Optional
 
@@ -10,12 +11,25 @@ import typer
 
 from uvmodel.cli_common import err, fail
 
-__all__ = ["demo_split", "gallery", "grasp_quality", "hand", "synth"]
+__all__ = ["demo_split", "gallery", "grasp_quality", "hand", "synth", "worker_count"]
 
 # Each command imports what it needs when it runs (numpy, torch, graspeval, the uvmodel modules): `uvmodel --help`
 # and a plain `pip install uvgrasp` without torch must stay light.
 
 _MESH_SUFFIXES = (".ply", ".obj", ".stl", ".off", ".glb")
+
+
+def worker_count(text: str) -> int:
+    """``--workers``: a number >= 1, or ``auto``: the machine's cores (``os.cpu_count()``)."""
+    if text == "auto":
+        return os.cpu_count() or 1
+    try:
+        count = int(text)
+    except ValueError:
+        count = 0
+    if count < 1:
+        fail(f"--workers: expected a number >= 1 or auto, got {text!r}")
+    return count
 
 
 def hand(
@@ -116,7 +130,8 @@ def synth(
     seed: int = typer.Option(0, "--seed", help="Seed: the same seed gives the same bytes."),
     objects: Optional[str] = typer.Option(None, "--objects", help="Comma-separated object ids (default: the 21 DexYCB objects)."),
     image_format: str = typer.Option("png", "--format", help="Image format: png or jpg."),
-    workers: int = typer.Option(1, "--workers", min=1, help="Processes (the bytes do not depend on it)."),
+    workers: str = typer.Option("auto", "--workers", help="Processes: a number, or auto (the machine's cores); "
+                                "the bytes do not depend on it."),
     views: int = typer.Option(1, "--views", min=1, help="Cameras per grasp, orbiting about the gravity axis."),
     split: str = typer.Option("", "--split", help="train, val or test: each split's grasps come from its own seed "
                               "(none shared between splits, nor with the demo split)."),
@@ -126,8 +141,9 @@ def synth(
     """Write a synthetic dataset: images, masks, labels, index.json, card.md and a schema v1 gt.npz."""
     from uvmodel.data.commands import run_synth
 
+    processes = worker_count(workers)
     try:
-        summary = run_synth(out, n, size, seed, objects, image_format, err, workers, views, split, elevation)
+        summary = run_synth(out, n, size, seed, objects, image_format, err, processes, views, split, elevation)
     except (KeyError, ValueError) as exc:
         fail(str(exc))
     err.print(f"wrote {summary.n_written} samples to {out} ({summary.n_skipped} already there)", highlight=False)

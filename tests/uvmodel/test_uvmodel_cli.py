@@ -62,3 +62,25 @@ def test_missing_mano_explains_how_to_point_to_it(toy_assets, monkeypatch):
     assert result.exit_code == 2
     assert "--mano-dir DIR or the UVGRASP_MANO_DIR environment variable" in result.output
     assert "Traceback" not in result.output
+
+
+def test_synth_workers_default_to_the_machine_cores(monkeypatch, tmp_path):
+    """`--workers auto` (the default) is os.cpu_count(); a number is taken as it is; the rest exits 2. (That the
+    bytes do not depend on the count: tests/uvmodel/test_synth.py, one worker against two.)"""
+    import uvmodel.data.commands as commands
+
+    seen = []
+    monkeypatch.setattr(commands, "run_synth", lambda *args: seen.append(args[7]) or _Summary())
+    monkeypatch.setattr("os.cpu_count", lambda: 7)
+    for extra, want in (([], 7), (["--workers", "auto"], 7), (["--workers", "3"], 3)):
+        result = runner.invoke(app, ["synth", "--out", str(tmp_path / "d"), "--n", "2", *extra])
+        assert result.exit_code == 0, result.output
+        assert seen.pop() == want
+    for bad in ("0", "two"):
+        result = runner.invoke(app, ["synth", "--out", str(tmp_path / "d"), "--n", "2", "--workers", bad])
+        assert result.exit_code == 2 and "--workers: expected a number >= 1 or auto" in result.output
+        assert not seen
+
+
+class _Summary:
+    n_written, n_skipped = 2, 0
