@@ -16,7 +16,7 @@ from scipy.spatial import cKDTree
 from graspeval.files import atomic_write
 from graspeval.geometry.distance import closest_points_on_triangles
 from graspeval.geometry.inside import contains
-from graspeval.physics.decompose import mesh_hash
+from graspeval.geometry.decompose import mesh_hash
 from uvmodel.checks import check_shape
 
 __all__ = ["SDFGrid", "SDFConfig", "compute_sdf_grid", "hand_candidates", "load_or_compute_sdf", "object_intrusion",
