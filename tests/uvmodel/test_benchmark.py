@@ -83,6 +83,33 @@ def test_every_note_a_check_can_name_is_in_the_notes_file(tmp_path):
     assert read_notes(tmp_path / "notes.md") == {"one": "first line", "two": "second"}
 
 
+def test_one_job_runs_the_steps_here_in_order_and_the_first_failure_stops(tmp_path, monkeypatch):
+    """--jobs 1: no pool (an evaluation may start its own); done steps are kept, a step a dependency of which never
+    runs is refused, a step's ValueError comes back as a BenchmarkError naming it."""
+    from uvmodel.infer import benchmark
+
+    ran = []
+
+    def fake(folder: str) -> None:
+        if folder.endswith("bad"):
+            raise ValueError("no good")
+        ran.append(Path(folder).name)
+        Path(folder).mkdir()
+
+    monkeypatch.setitem(benchmark.STEPS, "fake", fake)
+    step = lambda name, *deps: benchmark.Step(name, "fake", {"folder": str(tmp_path / name)}, deps, tmp_path / name)  # noqa: E731
+    seconds = benchmark._schedule([step("a"), step("b", "a")], 1, log=print)
+    assert ran == ["a", "b"] and set(seconds) == {"a", "b"}
+    lines = []
+    assert benchmark._schedule([step("a"), step("b", "a")], 1, log=lines.append) == {}
+    assert lines == ["a: done before, kept", "b: done before, kept"]
+    with pytest.raises(BenchmarkError, match="steps wait for steps that never run: z"):
+        benchmark._schedule([step("c", "z")], 1, log=print)
+    with pytest.raises(BenchmarkError, match="^bad: no good$"):
+        benchmark._schedule([step("bad"), step("d", "bad")], 1, log=print)
+    assert ran == ["a", "b"]
+
+
 @pytest.fixture(scope="module")
 def tiny_run(tmp_path_factory, isolated_cache):
     """The whole benchmark, models trained from scratch with the tiny preset on 8 demo samples, scored on 4."""

@@ -113,7 +113,30 @@ def test_a_worker_error_reaches_the_caller_and_stops_the_pool(tmp_path):
     config = SynthConfig(n=2, size=64, seed=5, objects=("061_foam_brick", "no_such_object"), grasp=CONFIG.grasp)
     with pytest.raises(KeyError, match="no_such_object") as info:
         write_dataset(tmp_path, config, workers=2)
-    assert any("in a synth worker on ('bank', 'no_such_object')" in note for note in info.value.__notes__)
+    assert any("in a worker process on task 'bank no_such_object'" in note for note in info.value.__notes__)
     assert not list(tmp_path.rglob("*.tmp*"))  # the terminated worker removed its partial file, if any
     with pytest.raises(ValueError, match="workers: expected >= 1"):
         write_dataset(tmp_path, config, workers=0)
+
+
+def test_samples_wait_for_their_bank_and_a_dead_worker_stops_the_run(monkeypatch, tmp_path):
+    """The pool's tasks: each missing bank, then its samples depending on it; a worker's death is not retried and
+    raises ERR_WORKER_DIED (the pool itself, graspeval.runner.pool, is tested in tests/graspeval/test_pool.py)."""
+    import uvmodel.data.synth_pool as synth_pool
+    from graspeval.runner.pool import TaskOutcome
+
+    seen = {}
+
+    def fake_run_tasks(tasks, fn, **options):
+        seen.update(options, tasks=[(t.key, t.deps) for t in tasks])
+        yield TaskOutcome(tasks[0], died="signal SIGKILL")
+
+    monkeypatch.setattr(synth_pool, "run_tasks", fake_run_tasks)
+    plan = [("061_foam_brick", 0), ("011_banana", 0), ("061_foam_brick", 1)]
+    with pytest.raises(RuntimeError) as info:
+        synth_pool.write_samples_in_pool(tmp_path, CONFIG, plan, [0, 1, 2], {"061_foam_brick": 2, "011_banana": 1},
+                                         {"061_foam_brick"}, 2, lambda index: None)
+    assert str(info.value) == synth_pool.ERR_WORKER_DIED.format(how="signal SIGKILL", task=("bank", "061_foam_brick"))
+    assert seen["max_attempts"] == 1 and seen["workers"] == 2
+    assert seen["tasks"] == [("bank 061_foam_brick", ()), ("sample 1", ()), ("sample 0", ("bank 061_foam_brick",)),
+                             ("sample 2", ("bank 061_foam_brick",))]

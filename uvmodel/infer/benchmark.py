@@ -20,21 +20,20 @@ Folder layout (``out``)::
 
 Resumable: a finished step (a row's predictions, an evaluation, a training) is kept, an unfinished one is
 redone (an evaluation resumes from its own store); a folder made from other inputs or settings is refused.
-Steps run in a pool of ``jobs`` processes, in dependency order (RGB2UV's maps before the refinements and the
-fit), so the two CPU cores stay busy.
+Steps run in ``jobs`` worker processes of graspeval's pool (``graspeval.runner.pool.run_tasks``), in dependency
+order (RGB2UV's maps before the refinements and the fit), so the two CPU cores stay busy.
 """
 
 from __future__ import annotations
 
 import json
-import multiprocessing
 import os
 import shutil
 import time
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from contextlib import closing
 from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any, Callable, Iterator, Mapping, Sequence
 
 import numpy as np
 import torch
@@ -44,6 +43,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from graspeval.evaluate import EvaluateConfig, evaluate
 from graspeval.files import atomic_write_text, sha256_file
 from graspeval.io.schema import read_hand_set, write_hand_set
+from graspeval.runner.pool import Task, TaskOutcome, run_tasks
 from uvmodel.infer.benchmark_stats import BENCHMARK_FORMAT, ROW_LABEL, ROWS, build_table
 from uvmodel.infer.benchmark_table import write_table
 from uvmodel.infer.fit import FitConfig, run_fit
@@ -55,6 +55,7 @@ from uvmodel.train import commands
 __all__ = ["BenchmarkConfig", "BenchmarkError", "TABLE_REFINE", "find_models", "parse_options", "run_benchmark"]
 
 MODEL_KINDS = ("rgb2uv", "manocnn", "graspvae", "handonly")
+ERR_STEP_DIED = "{step}: its worker process died ({how}); rerun the same command to resume (finished steps are kept)"
 # The refinement setting of the table: chosen on the validation split by lowest PD (reports/sweep/README.md, which
 # also measures the paper's own lr 1e-6).
 TABLE_REFINE = "lr=1e-2,max_steps=100,region=proximity,w_kl=1e-4"
@@ -70,7 +71,8 @@ class BenchmarkConfig:
 
     refine: ``uvmodel refine`` options of Hand+Object (``RefineConfig`` fields, "name=value,..."); Hand Only
         decodes z_0 (its VAE has no object to optimise against). fit: ``uvmodel fit`` options (``FitConfig``).
-    n: only the first n samples of the data (None: all). jobs: steps run at once (processes).
+    n: only the first n samples of the data (None: all). jobs: steps run at once (worker processes; 1: one after
+        another in this process).
     workers: graspeval evaluate's processes per evaluation when jobs is 1. simulate: SD and the cross-check.
     n_boot, seed: the bootstrap's. batch_size: of prediction, refinement and fit.
     train: retrain every model from scratch with ``preset`` on ``train_data`` (``val_data``) first;
@@ -194,9 +196,11 @@ STEPS: dict[str, Callable[..., None]] = {"predict": _step_predict, "fit": _step_
                                          "evaluate": _step_evaluate, "train": _step_train, "maps": _step_maps}
 
 
-def _run_step(name: str, kind: str, kwargs: dict, threads: int) -> float:
-    """In a pool process: limit torch's threads, run the step; returns its seconds. A user's mistake found by a
-    step (a ValueError: bad checkpoint, invalid hands) comes back as a BenchmarkError naming the step."""
+def _run_step(state: None, step: tuple[str, str, dict, int]) -> float:
+    """In a pool worker (``state``: none kept) or, with one job, in this process: limit torch's threads, run the
+    step (name, kind, kwargs, threads); returns its seconds. A user's mistake found by a step (a ValueError: bad
+    checkpoint, invalid hands) comes back as a BenchmarkError naming the step."""
+    name, kind, kwargs, threads = step
     t0 = time.perf_counter()
     if kind != "evaluate":
         torch.set_num_threads(threads)
@@ -272,10 +276,22 @@ def _plan(out: Path, data: Path, gt: Path, models: dict[str, Path], extra: Mappi
     return steps
 
 
+def _one_after_another(tasks: list[Task]) -> Iterator[TaskOutcome]:
+    """The steps in this process, in ``_plan``'s order (a dependency order); torch's thread count restored after."""
+    before = torch.get_num_threads()
+    try:
+        for task in tasks:
+            yield TaskOutcome(task, value=_run_step(None, task.payload))
+    finally:
+        torch.set_num_threads(before)
+
+
 def _schedule(steps: list[Step], jobs: int, log: Callable[[str], None]) -> dict[str, float]:
-    """Run the unfinished steps, ``jobs`` at a time, each when its dependencies are done; returns seconds per step."""
+    """Run the unfinished steps in ``jobs`` worker processes, each once its dependencies are done; returns seconds
+    per step. The first step that fails (or whose worker dies) stops the run: the steps still running are
+    terminated, every finished one is kept."""
     threads = max(1, (os.cpu_count() or 1) // max(1, jobs))
-    pending = {s.name: s for s in steps if not s.done.exists()}
+    pending = [s for s in steps if not s.done.exists()]
     finished = {s.name for s in steps if s.done.exists()}
     for s in steps:
         if s.name in finished:
@@ -283,27 +299,25 @@ def _schedule(steps: list[Step], jobs: int, log: Callable[[str], None]) -> dict[
     seconds: dict[str, float] = {}
     if not pending:
         return seconds
-    ctx = multiprocessing.get_context("spawn")  # torch and pybullet in fresh processes, never forked
+    names = {s.name for s in pending}
+    missing = sorted({d for s in pending for d in s.deps if d not in names and d not in finished})
+    if missing:
+        raise BenchmarkError(f"steps wait for steps that never run: {', '.join(missing)}")
+    tasks = [Task(s.name, (s.name, s.kind, s.kwargs, threads), tuple(d for d in s.deps if d in names)) for s in pending]
+    # one job: the steps one after another in this process (pool workers cannot start an evaluation's own pool)
+    run = _one_after_another(tasks) if jobs == 1 else run_tasks(tasks, _run_step, workers=jobs, max_attempts=1)
     with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-                  transient=False) as bar, ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
+                  transient=False) as bar, closing(run) as done:
         job = bar.add_task("benchmark", total=len(pending))
-        running: dict[Any, Step] = {}
-        while pending or running:
-            ready = [s for s in pending.values() if all(d in finished for d in s.deps)]
-            for s in ready[:max(0, jobs - len(running))]:
-                del pending[s.name]
-                running[pool.submit(_run_step, s.name, s.kind, s.kwargs, threads)] = s
-                bar.console.log(f"{s.name}: started")
-            if not running:
-                missing = sorted({d for s in pending.values() for d in s.deps if d not in finished})
-                raise BenchmarkError(f"steps wait for steps that never run: {', '.join(missing)}")
-            done, _ = wait(running, return_when=FIRST_COMPLETED)
-            for fut in done:
-                s = running.pop(fut)
-                seconds[s.name] = fut.result()  # a failed step raises here; finished steps are kept
-                finished.add(s.name)
-                bar.console.log(f"{s.name}: done in {seconds[s.name]:.0f} s")
-                bar.update(job, advance=1)
+        for outcome in done:
+            name = outcome.task.key
+            if outcome.died is not None:
+                raise RuntimeError(ERR_STEP_DIED.format(step=name, how=outcome.died))
+            if outcome.error is not None:
+                raise outcome.error
+            seconds[name] = outcome.value
+            bar.console.log(f"{name}: done in {seconds[name]:.0f} s")
+            bar.update(job, advance=1)
     return seconds
 
 
