@@ -1,7 +1,7 @@
 """One sample of `uvmodel synth`: the plan, grasp banks, the render and labels of a sample (written atomically).
 
 Shared by the dataset writer (``uvmodel.data.synth``) and its worker pool (``uvmodel.data.synth_pool``),
-which both import this module and nothing of each other.
+which both import this module (the writer imports the pool, never the reverse).
 """
 
 from __future__ import annotations
