@@ -16,7 +16,7 @@ from graspeval.assets.hands import HandModelData
 from graspeval.files import atomic_write
 from uvmodel.checks import FLOAT, check_shape
 from uvmodel.render import rasterize
-import uvmodel.uv.stencil as stencil
+from uvmodel.uv import stencil
 from uvmodel.uv.generated_atlas import atlas_hash, uv_hand_model, with_generated_atlas
 
 __all__ = ["CACHE_VERSION", "SAMPLING", "UVAtlas", "UVMapper", "build_atlas", "default_cache_dir"]
