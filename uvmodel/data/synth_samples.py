@@ -1,24 +1,30 @@
-"""One sample of `uvmodel synth`: the plan, grasp banks, the render and labels of a sample, atomic file writes.
+"""One sample of `uvmodel synth`: the plan, grasp banks, the render and labels of a sample (written atomically).
 
 Shared by the dataset writer (``uvmodel.data.synth``) and its worker pool (``uvmodel.data.synth_pool``),
-which both import this module and nothing of each other.
+which both import this module (the writer imports the pool, never the reverse).
 """
 
 from __future__ import annotations
 
 import contextlib
+import functools
 import json
-import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import torch
+from PIL import Image
+from scipy.spatial.transform import Rotation
 
-from uvmodel.data.grasps import GraspSynthConfig
-from uvmodel.data.scene import SceneConfig
+from graspeval.assets.objects import ObjectLibrary
+from graspeval.files import atomic_write
+from graspeval.paths import HANDS_DIR
+from uvmodel.data.grasps import GraspSynthConfig, synthesize_grasps
+from uvmodel.data.scene import SceneConfig, render_scene, textured_mesh
+from uvmodel.hand import HandLayer
 
-__all__ = ["CONTACT_M", "HAND_MODEL", "LABEL_KEYS", "SPLIT_SEED_OFFSET", "SynthConfig", "atomic_write",
+__all__ = ["CONTACT_M", "HAND_MODEL", "LABEL_KEYS", "SPLIT_SEED_OFFSET", "SynthConfig",
            "grasp_bank", "grasp_seed", "load_assets", "load_bank", "make_sample", "plan_samples", "sample_id",
            "torch_threads"]
 
@@ -63,20 +69,6 @@ def sample_id(index: int) -> str:
     return f"{index:06d}"
 
 
-def atomic_write(path: Path, write) -> None:
-    """``write(tmp_path)`` then rename onto ``path``: a reader never sees a partial file."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-", suffix=path.suffix)
-    os.close(fd)
-    try:
-        write(Path(tmp))
-        os.chmod(tmp, 0o644)  # mkstemp makes owner-only files; a dataset is meant to be shared
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-
-
 def plan_samples(config: SynthConfig) -> list[tuple[str, int]]:
     """(object id, grasp number) of every sample: objects in turn, so counts differ by at most one;
     with ``views`` K, samples K i .. K i + K - 1 show the same grasp from K cameras."""
@@ -102,8 +94,6 @@ def load_bank(path: Path, n: int) -> dict[str, np.ndarray] | None:
 
 def grasp_bank(out: Path, object_id: str, n: int, config: SynthConfig, assets) -> dict[str, np.ndarray]:
     """The object's grasps (synthesised once, stored in grasps/<id>.npz, reused on a rerun)."""
-    from uvmodel.data.grasps import synthesize_grasps
-
     path = out / "grasps" / f"{object_id}.npz"
     bank = load_bank(path, n)
     if bank is not None:
@@ -121,9 +111,6 @@ def grasp_bank(out: Path, object_id: str, n: int, config: SynthConfig, assets) -
 
 def _camera_hand_params(layer, bank: dict, k: int, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Hand axis-angle (16, 3) and translation (3,) that put the grasp in the camera frame."""
-    import torch
-    from scipy.spatial.transform import Rotation
-
     axis_angle = bank["axis_angle"][k].astype(np.float64).copy()
     rot = pose[:3, :3] @ Rotation.from_rotvec(axis_angle[0]).as_matrix()
     axis_angle[0] = Rotation.from_matrix(rot).as_rotvec()
@@ -136,10 +123,6 @@ def _camera_hand_params(layer, bank: dict, k: int, pose: np.ndarray) -> tuple[np
 
 def _write_sample(out: Path, index: int, object_id: str, bank: dict, k: int, config: SynthConfig, assets) -> None:
     """Render sample ``index`` from its own generator and write image, mask, then labels (the completion mark)."""
-    from PIL import Image
-
-    from uvmodel.data.scene import render_scene
-
     layer, library, hand_mesh, object_meshes = assets
     obj = library.get(object_id)
     rng = np.random.default_rng([config.seed, index, 7])
@@ -165,13 +148,6 @@ def _write_sample(out: Path, index: int, object_id: str, bank: dict, k: int, con
 
 def load_assets():
     """Hand layer, object library, the hand's textured mesh and a cached object-mesh factory."""
-    import functools
-
-    from graspeval.assets.objects import ObjectLibrary
-    from graspeval.paths import HANDS_DIR
-    from uvmodel.data.scene import textured_mesh
-    from uvmodel.hand import HandLayer
-
     layer = HandLayer(HAND_MODEL)
     library = ObjectLibrary()
     data = layer.data
@@ -198,8 +174,6 @@ def make_sample(out: Path, index: int, object_id: str, k: int, config: SynthConf
 @contextlib.contextmanager
 def torch_threads(n: int):
     """Run torch with ``n`` intra-op threads, then restore the previous count."""
-    import torch
-
     before = torch.get_num_threads()
     torch.set_num_threads(n)
     try:

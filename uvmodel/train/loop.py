@@ -13,8 +13,10 @@ from typing import Callable, Protocol
 
 import numpy as np
 import torch
+from tqdm import tqdm
 
-from uvmodel.train.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from graspeval.files import atomic_write
+from uvmodel.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 
 __all__ = ["RunSummary", "Task", "TrainConfig", "TrainingInterrupted", "lr_at", "train"]
 
@@ -135,16 +137,18 @@ class _History:
     def append(self, row: dict, upto_epoch: int) -> None:
         rows = [r for r in self.rows() if int(r["epoch"]) < upto_epoch] + [{k: str(v) for k, v in row.items()}]
         keys = list(dict.fromkeys(k for r in rows for k in r))
-        tmp = self.path.with_suffix(".tmp")
-        with tmp.open("w", newline="") as fh:
-            writer = csv.DictWriter(fh, fieldnames=keys, restval="")
-            writer.writeheader()
-            writer.writerows(rows)
-        os.replace(tmp, self.path)
+
+        def write(tmp: Path) -> None:
+            with tmp.open("w", newline="") as fh:
+                writer = csv.DictWriter(fh, fieldnames=keys, restval="")
+                writer.writeheader()
+                writer.writerows(rows)
+
+        atomic_write(self.path, write)
         self.plot(rows)
 
     def plot(self, rows: list[dict]) -> None:
-        import matplotlib
+        import matplotlib  # lazy (0.5 s with pyplot): only a finished epoch draws
 
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
@@ -275,6 +279,4 @@ def train(task: Task, train_set, val_set, config: TrainConfig, run_dir: str | Pa
 
 
 def _progress(total: int, done: int, desc: str, enabled: bool):
-    from tqdm import tqdm
-
     return tqdm(total=total, initial=done, desc=desc, disable=not enabled, leave=False, dynamic_ncols=True)

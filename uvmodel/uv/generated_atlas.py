@@ -13,12 +13,13 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
-import os
 from pathlib import Path
 
 import numpy as np
+import xatlas
 
 from graspeval.assets.hands import HandModelData, load_hand_model
+from graspeval.files import atomic_write
 
 __all__ = ["ATLAS_VERSION", "ERR_NEEDS_MANO", "XATLAS_OPTIONS", "atlas_hash", "generate_uv_atlas", "uv_hand_model",
            "with_generated_atlas"]
@@ -41,8 +42,6 @@ def generate_uv_atlas(v_template: np.ndarray, faces: np.ndarray) -> tuple[np.nda
         vt (T, 2) float32 UVs in [0, 1], T >= V (seams duplicate vertices); ft (F, 3) int32,
         row for row with ``faces``, each UV corner a copy of the same mesh vertex.
     """
-    import xatlas
-
     v_template, faces = np.asarray(v_template, np.float64), np.asarray(faces, np.int64)
     if v_template.ndim != 2 or v_template.shape[1] != 3 or faces.ndim != 2 or faces.shape[1] != 3:
         raise ValueError(f"v_template, faces: expected shapes (V, 3) and (F, 3), got {v_template.shape}, {faces.shape}")
@@ -72,8 +71,6 @@ def atlas_hash(vt: np.ndarray, ft: np.ndarray) -> str:
 
 
 def _cache_key(v_template: np.ndarray, faces: np.ndarray) -> str:
-    import xatlas
-
     h = hashlib.sha256()
     for a in (np.asarray(v_template, np.float64), np.asarray(faces, np.int64)):
         h.update(str(a.shape).encode())
@@ -103,10 +100,7 @@ def with_generated_atlas(data: HandModelData, cache_dir: str | Path | None) -> H
     if vt is None or ft is None or ft.shape != data.faces.shape:
         vt, ft = generate_uv_atlas(data.v_template, data.faces)
         if path is not None:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            tmp = path.with_name(f"{path.stem}.{os.getpid()}.tmp.npz")
-            np.savez(tmp, vt=vt, ft=ft)
-            tmp.replace(path)
+            atomic_write(path, lambda tmp: np.savez(tmp, vt=vt, ft=ft))
     return dataclasses.replace(data, vt=vt, ft=ft)
 
 

@@ -13,7 +13,9 @@ import torch
 
 from graspeval import paths
 from graspeval.assets.hands import HandModelData
-from uvmodel.checks import check_shape
+from graspeval.files import atomic_write
+from uvmodel.checks import FLOAT, check_shape
+from uvmodel.render import rasterize
 from uvmodel.uv import stencil
 from uvmodel.uv.generated_atlas import atlas_hash, uv_hand_model, with_generated_atlas
 
@@ -71,8 +73,6 @@ class UVAtlas:
 
 def _rasterise_uv(vt: np.ndarray, ft: np.ndarray, res: int) -> tuple[np.ndarray, np.ndarray]:
     """Triangle and barycentrics per texel centre, with the image rasteriser on (u R, (1 - v) R, 1)."""
-    from uvmodel.render import rasterize
-
     verts = torch.tensor(np.c_[vt[:, 0] * res, (1.0 - vt[:, 1]) * res, np.ones(len(vt))])[None]
     eye = torch.eye(3, dtype=torch.float64)[None]
     frags = rasterize(verts, torch.tensor(np.array(ft), dtype=torch.long), eye, (res, res))
@@ -139,18 +139,8 @@ def _load_or_build(key: str, cache_dir: str | None, vt_b: bytes, ft_b: bytes, fa
             pass  # a corrupt cache file counts as absent and is rewritten
     atlas = build_atlas(vt, ft, faces, resolution)
     if path is not None:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f"{path.stem}.{os.getpid()}.tmp.npz")
-        np.savez(tmp, **{f: getattr(atlas, f) for f in _FIELDS})
-        tmp.replace(path)
+        atomic_write(path, lambda tmp: np.savez(tmp, **{f: getattr(atlas, f) for f in _FIELDS}))
     return atlas
-
-
-def _check(name: str, value: torch.Tensor, shape: tuple) -> None:
-    """Raise ValueError unless ``value`` is a float tensor matching ``shape`` (str entries = any size)."""
-    check_shape(name, value, shape)
-    if not value.is_floating_point():
-        raise ValueError(f"{name}: expected a float dtype, got {value.dtype}")
 
 
 class UVMapper(torch.nn.Module):
@@ -230,7 +220,7 @@ class UVMapper(torch.nn.Module):
         Returns:
             (B, C, R, R), same dtype; 0 on texels outside the atlas (``~mask``).
         """
-        _check("values", values, ("B", self.n_verts, "C"))
+        check_shape("values", values, ("B", self.n_verts, "C"), FLOAT)
         B, _, C = values.shape
         R = self.resolution
         picked = values[:, self.texel_corners]  # (B, N, 3, C)
@@ -256,7 +246,7 @@ class UVMapper(torch.nn.Module):
             (B, C, T).
         """
         R = self.resolution
-        _check("maps", maps, ("B", "C", R, R))
+        check_shape("maps", maps, ("B", "C", R, R), FLOAT)
         flat = maps.flatten(2)
         return (flat[:, :, self.sample_src] * self.sample_weight.to(maps.dtype)).sum(dim=-1)
 
@@ -270,7 +260,7 @@ class UVMapper(torch.nn.Module):
             (B, V, C), same dtype; linear (so differentiable) in ``maps``.
         """
         R = self.resolution
-        _check("maps", maps, ("B", "C", R, R))
+        check_shape("maps", maps, ("B", "C", R, R), FLOAT)
         B, C = maps.shape[:2]
         matrix = torch.sparse_coo_tensor(self.stencil_index, self.stencil_weight.to(maps.dtype),
                                          (self.n_verts, R * R), is_coalesced=True,
