@@ -232,7 +232,8 @@ def test_uvmodel_without_torch_says_what_to_install(venv, outside):
     out = _run([bin_dir / "uvmodel", "hand", "--out", "hand.ply"], outside, env, check=False)
     assert out.returncode == 2 and out.stdout == ""
     assert out.stderr.strip().splitlines() == [
-        "error: this uvmodel command needs torch, which is not installed: pip install 'uvgrasp[torch]'"]
+        "error: this uvmodel command needs torch, which is not installed: pip install '.[torch]' from a checkout "
+        "(or pip install torch==2.14.1 torchvision==0.29.1 kornia)"]
     assert not (outside / "hand.ply").exists()
 
 

@@ -38,8 +38,10 @@ for _name, _command in (("hand", hand), ("gallery", gallery), ("grasp-quality", 
 app.add_typer(train_app, name="train")
 
 
-TORCH_MODULES = ("torch", "torchvision", "kornia")  # what `pip install 'uvgrasp[torch]'` adds
-ERR_NO_TORCH = "error: this uvmodel command needs {module}, which is not installed: pip install 'uvgrasp[torch]'"
+TORCH_MODULES = ("torch", "torchvision", "kornia")  # what the [torch] extra adds
+# uvgrasp is not on the registry yet: name what installs from a checkout (README, "Install")
+ERR_NO_TORCH = ("error: this uvmodel command needs {module}, which is not installed: pip install '.[torch]' from a "
+                "checkout (or pip install torch==2.14.1 torchvision==0.29.1 kornia)")
 
 
 def main() -> None:

@@ -10,16 +10,8 @@ from graspeval.assets.objects import (
     default_cache_dir,
     load_mesh_file,
 )
-from graspeval.assets.hands import (
-    FREIHAND_JOINT_NAMES,
-    KNOWN_HAND_MODELS,
-    MANO_TO_FREIHAND,
-    HandModelData,
-    HandTopology,
-    hand_model_from_npz,
-    load_hand_model,
-    load_topology,
-)
+from graspeval.assets.hand_model import FREIHAND_JOINT_NAMES, MANO_TO_FREIHAND, HandModelData, HandTopology
+from graspeval.assets.hands import KNOWN_HAND_MODELS, hand_model_from_npz, load_hand_model, load_topology
 from graspeval.assets.mano import MANO_TIP_VERTEX_IDS, read_mano_pickle
 
 __all__ = [

@@ -8,12 +8,10 @@ from pathlib import Path
 import numpy as np
 
 from graspeval import paths
-from graspeval.assets.hand_model import FREIHAND_JOINT_NAMES, MANO_TO_FREIHAND, HandModelData, HandTopology
+from graspeval.assets.hand_model import HandModelData, HandTopology
 from graspeval.assets.mano import load_mano
 
-__all__ = ["KNOWN_HAND_MODELS", "hand_model_from_npz", "load_hand_model", "load_topology",
-           # TEMP re-export until uvmodel's imports move to hand_model (same session)
-           "FREIHAND_JOINT_NAMES", "MANO_TO_FREIHAND", "HandModelData", "HandTopology"]
+__all__ = ["KNOWN_HAND_MODELS", "hand_model_from_npz", "load_hand_model", "load_topology"]
 
 KNOWN_HAND_MODELS = ("openhand-right", "openhand-left", "mano-right", "mano-left")
 

@@ -8,14 +8,8 @@ import trimesh
 
 from graspeval import paths
 from graspeval.assets import hands
-from graspeval.assets.hands import (
-    FREIHAND_JOINT_NAMES,
-    KNOWN_HAND_MODELS,
-    MANO_TO_FREIHAND,
-    hand_model_from_npz,
-    load_hand_model,
-    load_topology,
-)
+from graspeval.assets.hand_model import FREIHAND_JOINT_NAMES, MANO_TO_FREIHAND
+from graspeval.assets.hands import KNOWN_HAND_MODELS, hand_model_from_npz, load_hand_model, load_topology
 from graspeval.assets.mano import MANO_JOINT_NAMES
 from graspeval.assets.toyhand import toy_hand_arrays, toy_hand_model, write_toy_hand
 

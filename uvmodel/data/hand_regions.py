@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from graspeval.assets.hands import HandModelData
+from graspeval.assets.hand_model import HandModelData
 from uvmodel.hand.poses import FINGER_JOINTS, flexion_axes, named_pose
 from uvmodel.render import vertex_normals
 

@@ -8,7 +8,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from graspeval.assets.hands import MANO_TO_FREIHAND, HandModelData, load_hand_model
+from graspeval.assets.hand_model import MANO_TO_FREIHAND, HandModelData
+from graspeval.assets.hands import load_hand_model
 from uvmodel.checks import check_shape
 from uvmodel.hand.lbs import lbs, lbs_rotmat, pca_to_axis_angle
 

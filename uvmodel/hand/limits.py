@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from graspeval.assets.hands import HandModelData
+from graspeval.assets.hand_model import HandModelData
 from uvmodel.hand.poses import FINGER_JOINTS, flexion_axes
 
 __all__ = ["JointLimits", "PosePrior", "anatomical_angles", "joint_frames", "limit_excess", "prior_energy"]

@@ -13,7 +13,7 @@ import numpy as np
 from scipy.optimize import minimize
 from scipy.spatial.transform import Rotation
 
-from graspeval.assets.hands import HandModelData
+from graspeval.assets.hand_model import HandModelData
 
 __all__ = ["POSE_NAMES", "FINGER_JOINTS", "flexion_axes", "named_pose"]
 

@@ -18,7 +18,8 @@ from pathlib import Path
 import numpy as np
 import xatlas
 
-from graspeval.assets.hands import HandModelData, load_hand_model
+from graspeval.assets.hand_model import HandModelData
+from graspeval.assets.hands import load_hand_model
 from graspeval.files import atomic_write
 
 __all__ = ["ATLAS_VERSION", "ERR_NEEDS_MANO", "XATLAS_OPTIONS", "atlas_hash", "generate_uv_atlas", "uv_hand_model",

@@ -12,7 +12,7 @@ import numpy as np
 import torch
 
 from graspeval import paths
-from graspeval.assets.hands import HandModelData
+from graspeval.assets.hand_model import HandModelData
 from graspeval.files import atomic_write
 from uvmodel.checks import FLOAT, check_shape
 from uvmodel.render import rasterize
