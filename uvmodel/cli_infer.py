@@ -9,6 +9,7 @@ from typing import Optional
 import typer
 
 from uvmodel.cli_common import err, fail
+from uvmodel.infer.records import SD_REPLICATES  # light: json and math only
 
 __all__ = ["benchmark", "fit", "predict", "refine", "sweep"]
 
@@ -67,6 +68,9 @@ def sweep(
     max_steps: int = typer.Option(1000, "--max-steps", min=0, help="max_steps of settings that do not sweep it."),
     workers: int = typer.Option(1, "--workers", min=1, help="graspeval evaluate's worker processes."),
     no_sim: bool = typer.Option(False, "--no-sim", help="Skip the simulation (SD) in the evaluations."),
+    sd_replicates: int = typer.Option(SD_REPLICATES, "--sd-replicates", min=0, help="graspeval's --sd-replicates "
+                                      "in every evaluation: SD as the mean of K + 1 runs per sample, with its noise "
+                                      "(0: the protocol's single run)."),
     batch_size: int = typer.Option(32, "--batch-size", min=1), device: str = typer.Option("cpu", "--device"),
     n_boot: int = typer.Option(1000, "--n-boot", min=1, help="Bootstrap resamples of the comparison."),
 ) -> None:
@@ -88,7 +92,8 @@ def sweep(
         base = parse_setting(baseline, axes) if baseline else None
         result = run_sweep(vae, maps, data, gt, out, axes, baseline=base, gates=fail_on or (),
                            base=RefineConfig(region=region, max_steps=max_steps), workers=workers,
-                           simulate=not no_sim, batch_size=batch_size, device=device, n_boot=n_boot,
+                           simulate=not no_sim, sd_replicates=sd_replicates, batch_size=batch_size, device=device,
+                           n_boot=n_boot,
                            log=lambda m: err.print(m, highlight=False, markup=False))
     except (SweepError, GateError, RunMismatchError, StoreMismatchError, CheckpointError, SchemaError,
             ValueError) as exc:
@@ -189,6 +194,9 @@ def benchmark(
     jobs: int = typer.Option(2, "--jobs", min=1, help="Steps run at once (processes)."),
     workers: int = typer.Option(2, "--workers", min=1, help="graspeval evaluate's processes (with --jobs 1)."),
     no_sim: bool = typer.Option(False, "--no-sim", help="Skip the simulation (no SD columns)."),
+    sd_replicates: int = typer.Option(SD_REPLICATES, "--sd-replicates", min=0, help="graspeval's --sd-replicates "
+                                      "in every row's evaluation: SD as the mean of K + 1 runs per sample, with its "
+                                      "noise in the intervals (0: the protocol's single run)."),
     n_boot: int = typer.Option(1000, "--n-boot", min=1, help="Bootstrap resamples of every interval."),
     seed: int = typer.Option(0, "--seed", help="Seed of the bootstrap and of any training."),
     batch_size: int = typer.Option(32, "--batch-size", min=1),
@@ -222,7 +230,8 @@ def benchmark(
         pairs[name] = Path(path)
     try:
         config = BenchmarkConfig(refine=TABLE_REFINE if refine is None else refine, fit=fit, n=n, jobs=jobs,
-                                 workers=workers, simulate=not no_sim, n_boot=n_boot, seed=seed,
+                                 workers=workers, simulate=not no_sim, sd_replicates=sd_replicates,
+                                 n_boot=n_boot, seed=seed,
                                  batch_size=batch_size, preset=preset, train=train,
                                  train_data=None if train_data is None else str(train_data),
                                  val_data=None if val_data is None else str(val_data), epochs=epochs)

@@ -15,6 +15,8 @@ from graspeval.report.rundir import METRIC_BY_KEY, METRICS, RunData
 
 __all__ = [
     "GATE_RULES",
+    "sim_noise_of",
+    "with_sim_noise",
     "gate_line",
     "paired_differences",
     "COMPARE_SCHEMA",
@@ -225,6 +227,19 @@ def _sim_noise(result: Mapping[str, Any], metric: str, name: str) -> tuple[float
     return float(np.hypot(*halves)) if len(halves) == 2 else (halves[0] if halves else 0.0), unknown
 
 
+def with_sim_noise(ci: Mapping[str, Any], noise: float) -> dict[str, Any]:
+    """A paired interval (``mean``, ``low``, ``high``) with each side widened in quadrature by ``noise``, a 95 %
+    simulation-noise half-width in the same unit (sd_noise_cm of the two runs, combined: ``sim_noise``)."""
+    mean, low, high = ci["mean"], ci["low"], ci["high"]
+    return {**ci, "low": mean - float(np.hypot(mean - low, noise)), "high": mean + float(np.hypot(high - mean, noise))}
+
+
+def sim_noise_of(runs: Sequence[RunData]) -> float | None:
+    """sqrt(sum of the runs' sd_noise_cm^2), or None when a run has no replicates (its noise is not measured)."""
+    halves = [r.metrics.get("sd_noise_cm") for r in runs]
+    return None if any(h is None for h in halves) else float(np.sqrt(sum(h * h for h in halves)))
+
+
 def _worsening_interval(result: Mapping[str, Any], gate: Gate, name: str, better: str) -> dict[str, Any] | None:
     """The paired 95 % interval of the worsening (positive = worse), widened in quadrature by the simulation's
     noise for SD, or None when the metric has no per-sample values (then the gate judges the mean)."""
@@ -232,8 +247,8 @@ def _worsening_interval(result: Mapping[str, Any], gate: Gate, name: str, better
     if ci is None:
         return None
     noise, unknown = _sim_noise(result, gate.metric, name)
-    mean, low, high = ci["mean"], ci["low"], ci["high"]
-    low, high = mean - float(np.hypot(mean - low, noise)), mean + float(np.hypot(high - mean, noise))
+    wide = with_sim_noise(ci, noise)
+    mean, low, high = wide["mean"], wide["low"], wide["high"]
     if better == "higher":
         mean, low, high = -mean, -high, -low
     return {"mean": mean, "low": low, "high": high, "sim_noise": noise, "sim_noise_unknown": unknown}

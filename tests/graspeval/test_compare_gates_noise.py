@@ -105,3 +105,16 @@ def test_scores_fail_when_the_interval_lies_below_the_baseline_by_more_than_the_
     assert evaluate_gates(_result(-0.05, -0.08, -0.03, base=0.6, metric="f5"), [gate])[0]["failed"]
     check = evaluate_gates(_result(-0.05, -0.08, -0.01, base=0.6, metric="f5"), [gate])[0]
     assert not check["failed"] and check["interval"] == pytest.approx([0.01, 0.08])
+
+
+def test_with_sim_noise_and_the_runs_noise():
+    from types import SimpleNamespace
+
+    from graspeval.report.compare import sim_noise_of, with_sim_noise
+
+    wide = with_sim_noise({"mean": 1.0, "low": 0.7, "high": 1.4, "n": 9}, 0.4)
+    assert wide["low"] == pytest.approx(0.5) and wide["high"] == pytest.approx(1.0 + np.hypot(0.4, 0.4))
+    assert wide["n"] == 9 and with_sim_noise({"mean": 1.0, "low": 0.7, "high": 1.4}, 0.0)["low"] == 0.7
+    runs = [SimpleNamespace(metrics={"sd_noise_cm": 0.3}), SimpleNamespace(metrics={"sd_noise_cm": 0.4})]
+    assert sim_noise_of(runs) == pytest.approx(0.5)
+    assert sim_noise_of(runs + [SimpleNamespace(metrics={"sd_noise_cm": None})]) is None

@@ -48,7 +48,7 @@ from uvmodel.infer.benchmark_stats import BENCHMARK_FORMAT, ROW_LABEL, ROWS, bui
 from uvmodel.infer.benchmark_table import write_table
 from uvmodel.infer.fit import FitConfig, run_fit
 from uvmodel.infer.predict import run_predict
-from uvmodel.infer.records import cast_option, changed_keys
+from uvmodel.infer.records import SD_REPLICATES, cast_option, changed_keys
 from uvmodel.infer.refine import RefineConfig, run_refine
 from uvmodel.train import commands
 
@@ -74,6 +74,8 @@ class BenchmarkConfig:
     n: only the first n samples of the data (None: all). jobs: steps run at once (worker processes; 1: one after
         another in this process).
     workers: graspeval evaluate's processes per evaluation when jobs is 1. simulate: SD and the cross-check.
+    sd_replicates: K replicates of every sample's SD (graspeval --sd-replicates; SD_REPLICATES by default, the
+        choice measured in reports/benchmarks.md, "SD chaos under float-level perturbation").
     n_boot, seed: the bootstrap's. batch_size: of prediction, refinement and fit.
     train: retrain every model from scratch with ``preset`` on ``train_data`` (``val_data``) first;
         ``epochs`` overrides the preset's.
@@ -85,6 +87,7 @@ class BenchmarkConfig:
     jobs: int = 2
     workers: int = 2
     simulate: bool = True
+    sd_replicates: int = SD_REPLICATES
     n_boot: int = 1000
     seed: int = 0
     batch_size: int = 32
@@ -167,8 +170,9 @@ def _step_refine(vae: str, maps: str, data: str, folder: str, refine: str, batch
                                                batch_size, "cpu", _quiet_console()))
 
 
-def _step_evaluate(pred: str, gt: str, folder: str, workers: int, simulate: bool) -> None:
-    evaluate(pred, folder, gt, EvaluateConfig(workers=workers, simulate=simulate, progress=False))
+def _step_evaluate(pred: str, gt: str, folder: str, workers: int, simulate: bool, sd_replicates: int) -> None:
+    evaluate(pred, folder, gt, EvaluateConfig(workers=workers, simulate=simulate, progress=False,
+                                              sd_replicates=sd_replicates))
 
 
 def _step_train(kind: str, data: str, val: str | None, folder: str, preset: str, epochs: int | None, seed: int,
@@ -271,7 +275,8 @@ def _plan(out: Path, data: Path, gt: Path, models: dict[str, Path], extra: Mappi
     workers = config.workers if config.jobs == 1 else 1
     for row, (pred, deps) in preds.items():
         steps.append(Step(f"evaluate {row}", "evaluate", dict(pred=str(pred), gt=str(gt), folder=str(out / "evals" / row),
-                                                               workers=workers, simulate=config.simulate),
+                                                               workers=workers, simulate=config.simulate,
+                                                               sd_replicates=config.sd_replicates),
                           deps, out / "evals" / row / "metrics.json"))
     return steps
 

@@ -11,7 +11,7 @@ import numpy as np
 
 from graspeval.physics.mujoco_config import MUJOCO_CALIBRATION
 from graspeval.report.bootstrap import paired_bootstrap_ci
-from graspeval.report.compare import CompareConfig, compare_runs, paired_differences
+from graspeval.report.compare import CompareConfig, compare_runs, paired_differences, sim_noise_of, with_sim_noise
 from graspeval.report.compare_report import write_compare
 from graspeval.report.rundir import METRIC_BY_KEY, load_run
 
@@ -131,7 +131,8 @@ PATTERN_PAIRS: tuple[tuple[str, str], ...] = (
 
 
 def _paired(a, b, config) -> dict[str, Any]:
-    """graspeval compare's paired intervals of b - a on the table's metrics, with the relative change of the means."""
+    """graspeval compare's paired intervals of b - a on the table's metrics, with the relative change of the means;
+    for SD, widened by both rows' simulation noise when they were replicated (as compare's SD gate)."""
     diffs = paired_differences(a, b, CompareConfig(n_boot=config.n_boot, seed=config.seed))
     out = {}
     for key in PAPER_KEYS + ("contact_iou",):
@@ -139,7 +140,11 @@ def _paired(a, b, config) -> dict[str, Any]:
             continue
         vb = b.values(METRIC_BY_KEY[key].sample_key)
         base = float(np.mean([v for s, v in a.values(METRIC_BY_KEY[key].sample_key).items() if s in vb]))
-        out[key] = {**diffs[key], "rel": diffs[key]["mean"] / abs(base) if abs(base) > 1e-9 else None}
+        ci = diffs[key]
+        noise = sim_noise_of((a, b)) if key == "sd_cm" else None
+        if noise is not None:  # replicated SD: the simulation's noise of both rows beside the sampling interval
+            ci = {**with_sim_noise(ci, noise), "sim_noise": noise}
+        out[key] = {**ci, "rel": ci["mean"] / abs(base) if abs(base) > 1e-9 else None}
     return out
 
 

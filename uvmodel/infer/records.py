@@ -8,7 +8,13 @@ import math
 from pathlib import Path
 from typing import Any, Mapping
 
-__all__ = ["cast_option", "changed_keys"]
+__all__ = ["SD_REPLICATES", "cast_option", "changed_keys"]
+
+# Replicates of SD per sample in the table's evaluations and in sweeps: on the demo split's predictions, single
+# runs leave a 95 % simulation-noise half-width of 0.08-0.27 cm on a row's mean SD (105 samples); K = 4 brings
+# it to 0.04-0.12 cm at 5x the pybullet SD's CPU, K = 8 to 0.03-0.09 cm at 10x (reports/benchmarks.md,
+# "SD chaos under float-level perturbation").
+SD_REPLICATES = 4
 
 
 def changed_keys(path: Path, record: Mapping[str, Any]) -> list[str]:

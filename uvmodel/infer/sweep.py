@@ -29,7 +29,7 @@ from graspeval.io.schema import SchemaError
 from graspeval.report.compare import CompareConfig, compare_runs, gate_line, parse_gate
 from graspeval.report.compare_report import write_compare
 from graspeval.report.rundir import load_run
-from uvmodel.infer.records import cast_option, changed_keys
+from uvmodel.infer.records import SD_REPLICATES, cast_option, changed_keys
 from uvmodel.infer.refine import RefineConfig, run_refine
 
 __all__ = ["SWEEP_FORMAT", "SweepError", "Setting", "parse_grid", "parse_setting", "run_sweep", "settings_of"]
@@ -128,10 +128,11 @@ def default_baseline(grid: list[tuple[str, list[Any]]], base: RefineConfig) -> S
     return Setting(tuple((n, getattr(base, n)) for n, _ in grid))
 
 
-def _inputs_record(vae: Path, maps: Path, data: Path, gt: Path, base: RefineConfig, simulate: bool) -> dict:
+def _inputs_record(vae: Path, maps: Path, data: Path, gt: Path, base: RefineConfig, simulate: bool,
+                   sd_replicates: int) -> dict:
     return {"format": SWEEP_FORMAT, "vae_sha256": sha256_file(vae), "maps_sha256": sha256_file(maps),
             "gt_sha256": sha256_file(gt), "data": str(Path(data).resolve()), "base_settings": asdict(base),
-            "simulate": simulate}
+            "simulate": simulate, "sd_replicates": sd_replicates}
 
 
 def _complete(folder: Path) -> bool:
@@ -145,7 +146,8 @@ INVALID = "invalid.txt"  # a setting whose refined hands graspeval refuses: the 
 
 def run_sweep(vae: Path, maps: Path, data: Path, gt: Path, out: Path, grid: list[tuple[str, list[Any]]], *,
               baseline: Setting | None = None, gates: Sequence[str] = (), base: RefineConfig = RefineConfig(),
-              workers: int = 1, simulate: bool = True, batch_size: int = 32, device: str = "cpu",
+              workers: int = 1, simulate: bool = True, sd_replicates: int = SD_REPLICATES, batch_size: int = 32,
+              device: str = "cpu",
               progress: bool = True, log: Callable[[str], None] = print, n_boot: int = 1000) -> dict:
     """Refine, evaluate and compare every setting of ``grid``; returns the compare document (gates included).
 
@@ -161,7 +163,7 @@ def run_sweep(vae: Path, maps: Path, data: Path, gt: Path, out: Path, grid: list
         log(f"baseline {baseline.label} is not in the grid: added")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    record = _inputs_record(vae, maps, data, gt, base, simulate)
+    record = _inputs_record(vae, maps, data, gt, base, simulate, sd_replicates)
     sweep_json = out / "sweep.json"
     diff = changed_keys(sweep_json, record)
     if diff:
@@ -184,7 +186,8 @@ def run_sweep(vae: Path, maps: Path, data: Path, gt: Path, out: Path, grid: list
                            console)
             log(f"[{i}/{len(settings)}] {setting.label}: evaluate")
             evaluate(folder / "refined.npz", folder / "eval", gt,
-                     EvaluateConfig(workers=workers, simulate=simulate, progress=progress))
+                     EvaluateConfig(workers=workers, simulate=simulate, progress=progress,
+                                    sd_replicates=sd_replicates))
         except SchemaError as err:  # e.g. an exploding learning rate: a result of the sweep, not a crash
             problems = [str(p) for p in err.problems]
             folder.mkdir(parents=True, exist_ok=True)
