@@ -50,6 +50,19 @@ def read_notes(path: Path = TABLE_NOTES) -> dict[str, str]:
     return {name: " ".join(text) for name, text in notes.items()}
 
 
+def _replicates_sentence(doc: Mapping[str, Any]) -> str:
+    """How SD was replicated (graspeval --sd-replicates), or nothing for single runs."""
+    jitter = (doc.get("protocol") or {}).get("jitter")
+    if not jitter:
+        return ""
+    k = jitter["k"]
+    return (f" SD is each sample's mean over {k + 1} runs (`--sd-replicates {k}`: the scene translated by offsets of "
+            f"at most {1000 * jitter['max_offset_m']:.1f} mm per axis, seed {jitter['seed']}), since a single run is "
+            "chaotic at the last bit of its input (reports/benchmarks.md, 'SD chaos under float-level "
+            "perturbation'); the SD column's intervals are the sampling bootstrap of those means, and the SD pattern "
+            "checks' intervals also hold both rows' simulation noise (graspeval's sd_noise_cm).")
+
+
 def write_table(out: Path, doc: dict[str, Any], notes_file: Path = TABLE_NOTES) -> None:
     """table.json, table.csv, table.md and table.png from ``build_table``'s document; the checks' ``reason``
     is the text of their note in ``notes_file``."""
@@ -92,7 +105,7 @@ def _markdown(doc: Mapping[str, Any]) -> str:
         "convex hand parts), every interval graspeval's seeded paired bootstrap (95 %, "
         f"{doc['bootstrap']['n_boot']} resamples): [low, high] of the row's mean. The rows in *italics* are the "
         "paper's, **on DexYCB: another dataset** (real images, MANO hands), beside ours for the pattern, not for "
-        "the values.", "",
+        "the values." + _replicates_sentence(doc), "",
         head, "|" + "---|" * (len(COLUMNS) + 2),
     ]
     for r in doc["rows"]:
