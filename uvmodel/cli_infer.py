@@ -11,6 +11,10 @@ import typer
 from uvmodel.cli_common import err, fail
 from uvmodel.infer.records import SD_REPLICATES  # light: json and math only
 
+SdReplicatesOpt = typer.Option(SD_REPLICATES, "--sd-replicates", min=0, help="graspeval's --sd-replicates in every "
+                               "evaluation: SD as the mean of K + 1 runs per sample, its simulation noise in the "
+                               "intervals and gates (0: the protocol's single run).")
+
 __all__ = ["benchmark", "fit", "predict", "refine", "sweep"]
 
 # Each command imports what it needs when it runs (numpy, torch, graspeval, the uvmodel modules): `uvmodel --help`
@@ -68,9 +72,7 @@ def sweep(
     max_steps: int = typer.Option(1000, "--max-steps", min=0, help="max_steps of settings that do not sweep it."),
     workers: int = typer.Option(1, "--workers", min=1, help="graspeval evaluate's worker processes."),
     no_sim: bool = typer.Option(False, "--no-sim", help="Skip the simulation (SD) in the evaluations."),
-    sd_replicates: int = typer.Option(SD_REPLICATES, "--sd-replicates", min=0, help="graspeval's --sd-replicates "
-                                      "in every evaluation: SD as the mean of K + 1 runs per sample, with its noise "
-                                      "(0: the protocol's single run)."),
+    sd_replicates: int = SdReplicatesOpt,
     batch_size: int = typer.Option(32, "--batch-size", min=1), device: str = typer.Option("cpu", "--device"),
     n_boot: int = typer.Option(1000, "--n-boot", min=1, help="Bootstrap resamples of the comparison."),
 ) -> None:
@@ -194,9 +196,7 @@ def benchmark(
     jobs: int = typer.Option(2, "--jobs", min=1, help="Steps run at once (processes)."),
     workers: int = typer.Option(2, "--workers", min=1, help="graspeval evaluate's processes (with --jobs 1)."),
     no_sim: bool = typer.Option(False, "--no-sim", help="Skip the simulation (no SD columns)."),
-    sd_replicates: int = typer.Option(SD_REPLICATES, "--sd-replicates", min=0, help="graspeval's --sd-replicates "
-                                      "in every row's evaluation: SD as the mean of K + 1 runs per sample, with its "
-                                      "noise in the intervals (0: the protocol's single run)."),
+    sd_replicates: int = SdReplicatesOpt,
     n_boot: int = typer.Option(1000, "--n-boot", min=1, help="Bootstrap resamples of every interval."),
     seed: int = typer.Option(0, "--seed", help="Seed of the bootstrap and of any training."),
     batch_size: int = typer.Option(32, "--batch-size", min=1),

@@ -33,6 +33,15 @@ _LOOP_OPTIONS = dict(
 )
 
 
+def _check_run_files(out: Path, resume: bool, **files: Path | None) -> None:
+    """Each given file exists (named by its option), and --out holds no run unless --resume."""
+    for name, path in files.items():
+        if path is not None and not path.is_file():
+            fail(f"--{name.replace('_', '-')}: {str(path)!r} is not a file")
+    if not resume and (out / "last.pt").exists():
+        fail(f"--out: {str(out)!r} already holds a run (last.pt); use another folder or --resume")
+
+
 @train_app.command("rgb2uv")
 def train_rgb2uv(
     data: Path = typer.Option(..., "--data", help="Training dataset folder (`uvmodel synth --split train`)."),
@@ -81,12 +90,7 @@ def train_rgb2uv(
         for name, folder in (("--data", data), ("--mano-dir", mano_dir), ("--objects", objects)):
             if folder is not None and not folder.is_dir():
                 fail(f"{name}: {str(folder)!r} is not a folder")
-    if backbone_weights is not None and not backbone_weights.is_file():
-        fail(f"--backbone-weights: {str(backbone_weights)!r} is not a file")
-    if init is not None and not init.is_file():
-        fail(f"--init: {str(init)!r} is not a file")
-    if not resume and (out / "last.pt").exists():
-        fail(f"--out: {str(out)!r} already holds a run (last.pt); use another folder or --resume")
+    _check_run_files(out, resume, backbone_weights=backbone_weights, init=init)
     try:
         summary = run_train_rgb2uv(data, val, out, preset, epochs=epochs, batch_size=batch_size, lr=lr, device=device,
                                    seed=seed, workers=workers, root=root, backbone_weights=backbone_weights,
@@ -194,10 +198,7 @@ def train_manocnn(
         fail(f"--hand-model: expected one of {', '.join(KNOWN_HAND_MODELS)}, got {hand_model!r}")
     if mano_dir is not None and not mano_dir.is_dir():
         fail(f"--mano-dir: {str(mano_dir)!r} is not a folder")
-    if backbone_weights is not None and not backbone_weights.is_file():
-        fail(f"--backbone-weights: {str(backbone_weights)!r} is not a file")
-    if not resume and (out / "last.pt").exists():
-        fail(f"--out: {str(out)!r} already holds a run (last.pt); use another folder or --resume")
+    _check_run_files(out, resume, backbone_weights=backbone_weights)
     try:
         summary = run_train_manocnn(data, val, out, preset, hand_model=hand_model, mano_dir=mano_dir, epochs=epochs,
                                     batch_size=batch_size, lr=lr, device=device, seed=seed, workers=workers, root=root,

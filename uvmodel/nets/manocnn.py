@@ -11,6 +11,7 @@ import torch.nn.functional as nnf
 from uvmodel.checks import check_shape
 from uvmodel.nets.rgb2uv import BACKBONES, ROOT_MODES
 from uvmodel.uv.camera import uvd_to_xyz
+from uvmodel.uv.decode import wrist_depth
 
 __all__ = ["MANOCNN", "MANOCNNConfig", "MANOCNNOutput", "ManoHand", "hand_from_params", "rot6d_to_rotmat"]
 
@@ -168,14 +169,7 @@ def hand_from_params(layer, out: MANOCNNOutput, K: torch.Tensor, image_size: int
         root: "object" (object centre depth + root_offset) or "gt" (``gt_root_depth``).
         object_centre: (B, 3) metres, crop camera. gt_root_depth: (B,) metres, needed when root is "gt".
     """
-    if root == "object":
-        depth = object_centre[:, 2] + out.root_offset
-    elif root == "gt":
-        if gt_root_depth is None:
-            raise ValueError("root='gt' needs the ground-truth wrist depth (gt_root_depth), got None")
-        depth = gt_root_depth
-    else:
-        raise ValueError(f"root: expected 'object' or 'gt', got {root!r}")
+    depth = wrist_depth(root, object_centre, out.root_offset, gt_root_depth)
     hand = layer.forward_rotmat(out.rotmat, out.betas)
     uvd = torch.cat([out.wrist_uv, torch.zeros_like(out.wrist_uv[:, :1])], dim=1)[:, None]
     wrist = uvd_to_xyz(uvd, K, (image_size, image_size), depth)  # (B, 1, 3)

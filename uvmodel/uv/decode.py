@@ -12,7 +12,7 @@ from uvmodel.checks import check_shape
 from uvmodel.uv.camera import UVDConfig, uvd_to_xyz
 from uvmodel.uv.maps import contact_from_map
 
-__all__ = ["DecodedHand", "decode_batch", "decode_hand", "object_hint"]
+__all__ = ["DecodedHand", "decode_batch", "decode_hand", "object_hint", "wrist_depth"]
 
 
 def object_hint(object_centre: torch.Tensor, K: torch.Tensor, image_size: int) -> torch.Tensor:
@@ -41,6 +41,19 @@ class DecodedHand:
     root_depth: torch.Tensor
 
 
+def wrist_depth(root: str, object_centre: torch.Tensor, root_offset: torch.Tensor,
+                gt_root_depth: torch.Tensor | None = None) -> torch.Tensor:
+    """(B,) wrist depth in metres: "object" = the object centre's depth (B, 3) + the predicted offset (B,);
+    "gt" = ``gt_root_depth`` (B,). Shared by RGB2UV's and MANO CNN's decoding."""
+    if root == "object":
+        return object_centre[:, 2] + root_offset
+    if root == "gt":
+        if gt_root_depth is None:
+            raise ValueError("root='gt' needs the ground-truth wrist depth (gt_root_depth), got None")
+        return gt_root_depth
+    raise ValueError(f"root: expected 'object' or 'gt', got {root!r}")
+
+
 def decode_hand(mapper, uv: torch.Tensor, contact_logits: torch.Tensor, root_offset: torch.Tensor,
                 K: torch.Tensor, image_size: int, root: str, object_centre: torch.Tensor,
                 gt_root_depth: torch.Tensor | None = None, uvd: UVDConfig = UVDConfig()) -> DecodedHand:
@@ -53,14 +66,7 @@ def decode_hand(mapper, uv: torch.Tensor, contact_logits: torch.Tensor, root_off
         root: "object" (wrist depth = object centre depth + root_offset) or "gt" (``gt_root_depth``).
         object_centre: (B, 3) metres, crop camera. gt_root_depth: (B,) metres, needed when root is "gt".
     """
-    if root == "object":
-        depth = object_centre[:, 2] + root_offset
-    elif root == "gt":
-        if gt_root_depth is None:
-            raise ValueError("root='gt' needs the ground-truth wrist depth (gt_root_depth), got None")
-        depth = gt_root_depth
-    else:
-        raise ValueError(f"root: expected 'object' or 'gt', got {root!r}")
+    depth = wrist_depth(root, object_centre, root_offset, gt_root_depth)
     verts = uvd_to_xyz(mapper.map_to_mesh(uv), K, (image_size, image_size), depth, uvd)
     contact = contact_from_map(mapper, torch.sigmoid(contact_logits)[:, 0])
     return DecodedHand(verts, contact, depth)
