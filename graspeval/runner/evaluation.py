@@ -23,19 +23,26 @@ from graspeval.runner.execute import run_jobs
 from graspeval.runner.jobs import SampleJob, WorkerSpec
 from graspeval.runner.store import ResultStore, StoredResult
 
-__all__ = ["AUTO_WORKERS", "Inputs", "RunConfig", "load_inputs", "resolve_workers", "run_samples", "sample_jobs"]
+__all__ = ["AUTO_SAMPLES_PER_WORKER", "AUTO_WORKERS", "Inputs", "RunConfig", "load_inputs", "resolve_workers",
+           "run_samples", "sample_jobs"]
 
 AUTO_WORKERS = "auto"  # --workers auto: one process per core this process may use
 ERR_WORKERS = "--workers: expected a whole number >= 1 or 'auto', got {value!r}"
 
 
-def resolve_workers(value: int | str) -> int:
-    """``'auto'`` -> the cores this process may run on; a number >= 1 as it is; ValueError otherwise."""
+AUTO_SAMPLES_PER_WORKER = 16  # auto starts a worker process per 16 samples at most: a spawn costs seconds
+
+
+def resolve_workers(value: int | str, n_samples: int | None = None) -> int:
+    """``'auto'`` -> the cores this process may run on (at most one per ``AUTO_SAMPLES_PER_WORKER`` of
+    ``n_samples`` when given, so a handful of samples runs in this process); a number >= 1 as it is;
+    ValueError otherwise."""
     if isinstance(value, str) and value.strip().lower() == AUTO_WORKERS:
         try:
-            return max(1, len(os.sched_getaffinity(0)))
+            cores = max(1, len(os.sched_getaffinity(0)))
         except AttributeError:  # no sched_getaffinity (macOS)
-            return max(1, os.cpu_count() or 1)
+            cores = max(1, os.cpu_count() or 1)
+        return cores if n_samples is None else max(1, min(cores, n_samples // AUTO_SAMPLES_PER_WORKER))
     try:
         n = int(value)
     except (TypeError, ValueError):
@@ -182,7 +189,7 @@ def run_samples(out_dir: str | Path, jobs: list[SampleJob], spec: WorkerSpec, pr
     ``isolated``: even one worker runs in a child process (a crash loses only its sample).
     """
     with ResultStore(out_dir, protocol, inputs) as store:
-        run_jobs(jobs, spec, store, resolve_workers(config.workers), config.progress, isolated=isolated,
-                 scheduler=config.scheduler)
+        workers = resolve_workers(config.workers, len(jobs))
+        run_jobs(jobs, spec, store, workers, config.progress, isolated=isolated, scheduler=config.scheduler)
         wanted = {j.sample_id for j in jobs}
         return [r for r in store.all_results() if r.sample_id in wanted]

@@ -90,3 +90,17 @@ def test_closing_early_terminates_the_workers(tmp_path):
 def test_bad_task_lists_are_refused(tasks, message, tmp_path):
     with pytest.raises(ValueError, match=message):
         list(run_tasks(tasks, _work, workers=1, init=_init, init_args=(str(tmp_path),)))
+
+
+def test_workers_auto_is_the_cores_but_not_more_than_the_samples_ask_for(monkeypatch):
+    import os
+
+    from graspeval.runner.evaluation import AUTO_SAMPLES_PER_WORKER, resolve_workers
+
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 1, 2, 3}, raising=False)
+    assert resolve_workers("auto") == 4 and resolve_workers("AUTO") == 4 and resolve_workers(3) == 3
+    assert resolve_workers("auto", 10) == 1  # a handful of samples: this process, no spawn
+    assert resolve_workers("auto", 2 * AUTO_SAMPLES_PER_WORKER) == 2 and resolve_workers("auto", 10_000) == 4
+    for bad in ("many", 0, -2, 1.5):
+        with pytest.raises(ValueError, match="--workers: expected a whole number >= 1 or 'auto'"):
+            resolve_workers(bad)

@@ -118,6 +118,7 @@ def tiny_run(tmp_path_factory, isolated_cache):
     root = tmp_path_factory.mktemp("bench")
     train, _ = _subset(DEMO, DEMO / "gt.npz", root / "train_split", 8)
     config = BenchmarkConfig(n=4, train=True, preset="tiny", epochs=1, train_data=str(train), n_boot=200,
+                             sd_replicates=1,
                              fit="adam_steps=20,lbfgs_steps=5", refine="lr=1e-2,max_steps=3,region=proximity,w_kl=1e-4")
     extra = {"noisy": DEMO / "pred_large.npz"}
     lines = []
@@ -133,6 +134,7 @@ def test_tiny_benchmark_writes_every_row_from_graspeval(tiny_run):
         metrics = json.loads((out / "evals" / name / "metrics.json").read_text())
         row = next(r for r in doc["rows"] if r["row"] == name)
         assert metrics["n_samples"] == 4 and row["n_samples"] == 4
+        assert metrics["sd_jitter"]["k"] == 1 and metrics["sd_noise_cm"] is not None  # replicated SD
         for key in ("mpjpe_cm", "pd_mm", "sd_cm", "sd_mujoco_cm"):
             assert row["cells"][key]["value"] == metrics[key]
         ci = row["cells"]["pd_mm"]["ci"]

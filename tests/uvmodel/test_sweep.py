@@ -63,7 +63,7 @@ def _mtimes(out: Path) -> dict[str, int]:
 def test_two_setting_sweep_gates_a_planted_worse_setting_and_resumes(tiny_inputs, tmp_path):
     vae, maps, GT = tiny_inputs
     out = tmp_path / "sweep"
-    quiet = dict(base=BASE, progress=False, log=lambda m: None, n_boot=200)
+    quiet = dict(base=BASE, progress=False, log=lambda m: None, n_boot=200, sd_replicates=1)  # 2 SD runs per sample
     # lr 30: Adam moves every latent coordinate by about 30 per step, pushing the tiny decoder's hand into the
     # object (a planted, much worse setting: PD rises from about 2 to about 11 mm)
     result = run_sweep(vae, maps, DEMO, GT, out, parse_grid(["lr=1e-6,30"]), gates=["pd_mm:+50%"], **quiet)
@@ -104,7 +104,7 @@ def test_two_setting_sweep_gates_a_planted_worse_setting_and_resumes(tiny_inputs
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     cmd = [sys.executable, "-m", "uvmodel", "sweep", "--vae", str(vae), "--maps", str(maps), "--data", str(DEMO),
            "--gt", str(GT), "--out", str(out), "--grid", "lr=1e-6,30", "--region", "all", "--max-steps", "4",
-           "--n-boot", "200"]
+           "--n-boot", "200", "--sd-replicates", "1"]
     res = subprocess.run(cmd + ["--fail-on", "pd_mm:+50%"], capture_output=True, text=True, env=env, cwd=REPO)
     assert res.returncode == 1, res.stderr[-2000:]
     assert "FAIL pd_mm:+50%: run lr=30" in res.stderr and "Traceback" not in res.stderr
