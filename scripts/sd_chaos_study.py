@@ -89,25 +89,33 @@ def _noise(rows: dict[str, dict], k: int) -> dict:
             "n_needed_replicated": {kk: int(np.ceil(single / (kk + 1))) for kk in (2, 4, 8)}}
 
 
-def _cost(n: int, ks: tuple[int, ...]) -> dict[int, float]:
-    """CPU ms per sample of the SD hook (pybullet only) for each K, in this process, on pred_medium's first n."""
+def _demo_samples(name: str) -> list[tuple]:
+    """(sample_id, hand_verts (V, 3) float64, faces, object model, object_pose (4, 4) float64) of a demo file."""
     from graspeval.assets.hands import load_topology
     from graspeval.assets.objects import ObjectLibrary
     from graspeval.io.schema import read_hand_set
-    from graspeval.physics.simulator import make_simulator
 
-    hs = read_hand_set(ROOT / "assets" / "demo" / "pred_medium.npz")
+    hs = read_hand_set(ROOT / "assets" / "demo" / f"{name}.npz")
+    if hs.hand_model != "openhand-right":
+        raise ValueError(f"{name}: expected the demo split's openhand-right hands, got {hs.hand_model!r}")
     faces = load_topology(hs.hand_model).faces
     library = ObjectLibrary()
+    return [(str(sid), hs.hand_verts[i].astype(np.float64), faces, library.get(str(hs.object_id[i])),
+             hs.object_pose[i].astype(np.float64)) for i, sid in enumerate(hs.sample_id)]
+
+
+def _cost(n: int, ks: tuple[int, ...]) -> dict[int, float]:
+    """CPU ms per sample of the SD hook (pybullet only) for each K, in this process, on pred_medium's first n."""
+    from graspeval.physics.simulator import make_simulator
+
+    samples = _demo_samples("pred_medium")[:n]
     out = {}
     for k in ks:
-        sim = make_simulator(hs.hand_model, engines=("pybullet",), jitter=k, seed=0)
-        sim(hs.hand_verts[0].astype(np.float64), faces, library.get(str(hs.object_id[0])),
-            hs.object_pose[0].astype(np.float64))  # warm: session and parts
+        sim = make_simulator("openhand-right", engines=("pybullet",), jitter=k, seed=0)
+        sim(*samples[0][1:])  # warm: session and parts
         t0 = time.process_time()
-        for i in range(n):
-            sim(hs.hand_verts[i].astype(np.float64), faces, library.get(str(hs.object_id[i])),
-                hs.object_pose[i].astype(np.float64))
+        for _, *scene in samples:
+            sim(*scene)
         out[k] = 1000.0 * (time.process_time() - t0) / n
     return out
 
@@ -115,19 +123,11 @@ def _cost(n: int, ks: tuple[int, ...]) -> dict[int, float]:
 def _ulp(name: str) -> dict[str, dict]:
     """Per-sample SD (the hook in this process) of a demo file as given against one float64 ulp on every hand
     vertex coordinate, and against one ulp on the object pose's translation: what the last bit does."""
-    from graspeval.assets.hands import load_topology
-    from graspeval.assets.objects import ObjectLibrary
-    from graspeval.io.schema import read_hand_set
     from graspeval.physics.simulator import make_simulator
 
-    hs = read_hand_set(ROOT / "assets" / "demo" / f"{name}.npz")
-    faces = load_topology(hs.hand_model).faces
-    library = ObjectLibrary()
-    sim = make_simulator(hs.hand_model, engines=("pybullet",))
+    sim = make_simulator("openhand-right", engines=("pybullet",))
     base, hand, pose = {}, {}, {}
-    for i, sid in enumerate(str(s) for s in hs.sample_id):
-        model = library.get(str(hs.object_id[i]))
-        v, p = hs.hand_verts[i].astype(np.float64), hs.object_pose[i].astype(np.float64)
+    for sid, v, faces, model, p in _demo_samples(name):
         base[sid] = sim(v, faces, model, p)["sd_cm"]
         again = sim(v.copy(), faces, model, p.copy())["sd_cm"]
         if again != base[sid]:

@@ -220,11 +220,10 @@ def _sim_noise(result: Mapping[str, Any], metric: str, name: str) -> tuple[float
     """
     if metric != "sd_cm":
         return 0.0, []
-    halves, unknown = [], []
-    for which, run in (("baseline " + result["baseline"], result["baseline"]), ("run " + name, name)):
-        value = result.get("sd_noise", {}).get(run)
-        (unknown.append(which) if value is None else halves.append(float(value)))
-    return float(np.hypot(*halves)) if len(halves) == 2 else (halves[0] if halves else 0.0), unknown
+    noise = result.get("sd_noise", {})
+    values = {"baseline " + result["baseline"]: noise.get(result["baseline"]), "run " + name: noise.get(name)}
+    known = [float(v) for v in values.values() if v is not None]
+    return float(np.sqrt(sum(v * v for v in known))), [which for which, v in values.items() if v is None]
 
 
 def with_sim_noise(ci: Mapping[str, Any], noise: float) -> dict[str, Any]:

@@ -17,7 +17,6 @@ import numpy as np
 from graspeval.io.library import library_validators
 from graspeval.io.schema import HandSet, Problem, SchemaError, read_hand_set
 from graspeval.physics.config import SimConfig
-from graspeval.physics.jitter import JITTER_MAX_OFFSET_M
 from graspeval.physics.simulator import ENGINES, STABLE_THRESHOLD_CM, SDSimulator, make_simulator
 from graspeval.runner.execute import run_jobs
 from graspeval.runner.jobs import SampleJob, WorkerSpec
@@ -82,8 +81,7 @@ class RunConfig:
         return make_simulator(hand_model, self.mano_dir, engines=self.engines, protocol=self.protocol,
                               hand_geometry=self.hand_geometry, failure_value_m=self.failure_value_m,
                               stable_threshold_cm=self.stable_threshold_cm, config=self.sim,
-                              cache_dir=self.cache_dir, jitter=self.sd_replicates,
-                              jitter_max_offset_m=JITTER_MAX_OFFSET_M, seed=self.seed)
+                              cache_dir=self.cache_dir, jitter=self.sd_replicates, seed=self.seed)
 
 
 @dataclass(frozen=True)

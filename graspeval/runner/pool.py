@@ -125,7 +125,7 @@ class _Worker:
 
 def _check_tasks(tasks: list[Task]) -> None:
     keys = [t.key for t in tasks]
-    repeated = sorted({k for k in keys if keys.count(k) > 1})
+    repeated = sorted(k for k, n in collections.Counter(keys).items() if n > 1)
     if repeated:
         raise ValueError(f"tasks: expected unique keys, got {repeated[:5]} more than once")
     known = set(keys)
