@@ -42,7 +42,7 @@ def test_twenty_separate_grasp_kinds_give_log20():
     x = canonical_joints(hands).reshape(120, -1)
     d = diversity_from_centres(x, x[::6])  # started from one grasp of each kind: every grasp near its kind
     assert d.entropy == pytest.approx(np.log(20), abs=1e-12)
-    assert d.cluster_cm < 0.01
+    assert d.cluster_cm < 0.05  # noise of 1e-3 cm per coordinate, 63 coordinates
     assert (d.n_grasps, d.n_clusters) == (120, 20)
     seeded = diversity(hands, seed=0)  # random starts may merge kinds (k-means' local minima), never exceed
     assert np.log(10) < seeded.entropy <= np.log(20) + 1e-12
