@@ -15,6 +15,7 @@ from graspeval.metrics.contact import contact_iou, contact_vertices
 from graspeval.metrics.penetration import ObjectGeometry, PenetrationConfig, hand_object_metrics, siv_exact
 from graspeval.metrics.pose import fscores, mpvpe, point_errors
 from graspeval.physics.simulator import SIMULATION_ERRORS
+from graspeval.runner.grasp_jobs import GraspSpec, grasp_metrics
 
 __all__ = [
     "DATA_ERRORS",
@@ -54,6 +55,8 @@ class WorkerSpec:
     simulator: Simulator | None = None  # top-level callable (picklable); None: simulation off
     geometry_metrics: bool = True  # False: simulation only (``graspeval sd``), no PD / SIV / contact / accuracy
     siv_exact: bool = False  # also the exact intersection volume by manifold3d booleans (siv_exact_m3)
+    grasp: GraspSpec = GraspSpec()  # --q1, --contact-truth (runner/grasp_jobs.py); none by default
+    stability: Simulator | None = None  # --stability six (physics/stability.py); None: off
 
 
 @dataclass(frozen=True, eq=False)
@@ -188,12 +191,23 @@ def _simulate(spec: WorkerSpec, job: SampleJob, model: Any) -> dict[str, Any]:
     return out
 
 
+def _stability(spec: WorkerSpec, job: SampleJob, model: Any) -> dict[str, Any]:
+    """The six-direction test's fields (--stability six); nothing when it is off, so other runs keep their keys."""
+    if spec.stability is None:
+        return {}
+    try:
+        return dict(spec.stability(np.asarray(job.hand_verts, np.float64), spec.hand_faces, model,
+                                   np.asarray(job.object_pose, np.float64)))
+    except SIMULATION_ERRORS as err:  # recorded, never fatal, as the SD's
+        return {"stable6_error": f"{type(err).__name__}: {err}"}
+
+
 def _metrics(spec: WorkerSpec, job: SampleJob) -> dict[str, Any]:
     if job.object_id is None or job.hand_verts is None:  # hand-only or joints-only: accuracy alone
         return dict.fromkeys(GEOMETRY_KEYS + SIM_FIELDS) | (_accuracy(job) if _has_gt(job) else {})
     model, geom = _object(spec.objects_dir, job.object_id)
     if not spec.geometry_metrics:
-        return _simulate(spec, job, model)
+        return _simulate(spec, job, model) | _stability(spec, job, model)
     hom = hand_object_metrics(job.hand_verts, spec.hand_faces_closed, geom, spec.penetration, job.object_pose,
                              spec.hand_faces)
     out: dict[str, Any] = dict(hom.scalars())
@@ -206,7 +220,9 @@ def _metrics(spec: WorkerSpec, job: SampleJob) -> dict[str, Any]:
         out |= _accuracy(job)
     out["contact_iou"] = iou
     out["siv_exact_m3"] = _siv_exact(spec, job, model) if spec.siv_exact else None
-    return out | _simulate(spec, job, model)
+    if spec.grasp.extras:
+        out |= grasp_metrics(spec.grasp, job, geom, spec.hand_faces)
+    return out | _simulate(spec, job, model) | _stability(spec, job, model)
 
 
 def _has_gt(job: SampleJob) -> bool:
