@@ -106,11 +106,14 @@ StableThresholdOpt = typer.Option(2.0, "--stable-threshold", help="Cross-check: 
 SdReplicatesOpt = typer.Option(0, "--sd-replicates", "--sd-jitter", min=0, help="K extra SD runs per sample, the whole scene translated by sub-millimetre offsets: sd_cm is the mean of the K + 1 runs, metrics.json gives sd_noise_cm (the simulation's noise of the mean). 0: the protocol's single run. --sd-jitter is an older name for it.")
 SeedOpt = typer.Option(0, "--seed", help="Seed of the --sd-replicates offsets.")
 NoProgressOpt = typer.Option(False, "--no-progress", help="No progress bar.")
+StabilityThresholdOpt = typer.Option(2.0, "--stability-threshold", help="Six-direction test: a direction holds when the object moves less than this, cm (GenDexGrasp: 2).")
+StabilityStepsOpt = typer.Option(None, "--stability-steps", help="Six-direction test: steps per direction at the SD time step (default: the SD's 35, so six directions cost six SD runs; GenDexGrasp's 50 x 1/60 s is 200 here).")
 
 
 def _run_options(workers: str, scheduler: str | None, objects: Path | None, mano_dir: Path | None, skip_invalid: bool,
                  engines: str, protocol: str, hand_geometry: str, failure_value: float | None,
-                 stable_threshold: float, sd_replicates: int, seed: int, no_progress: bool) -> dict:
+                 stable_threshold: float, sd_replicates: int, seed: int, no_progress: bool, stability: str = "off",
+                 stability_threshold: float = 2.0, stability_steps: int | None = None) -> dict:
     """The shared options as RunConfig fields (ValueError naming the option on a bad value)."""
     from graspeval.runner.evaluation import resolve_workers
     from graspeval.sd import parse_engines
@@ -119,7 +122,8 @@ def _run_options(workers: str, scheduler: str | None, objects: Path | None, mano
     return dict(workers=workers, scheduler=scheduler, objects_dir=objects, mano_dir=mano_dir,
                 skip_invalid=skip_invalid, engines=parse_engines(engines), protocol=protocol,
                 hand_geometry=hand_geometry, failure_value_m=failure_value, stable_threshold_cm=stable_threshold,
-                sd_replicates=sd_replicates, seed=seed, progress=not no_progress)
+                sd_replicates=sd_replicates, seed=seed, progress=not no_progress, stability=stability,
+                stability_threshold_cm=stability_threshold, stability_steps=stability_steps)
 
 
 @app.command("evaluate")
@@ -136,7 +140,12 @@ def evaluate_cmd(pred: Path = typer.Argument(..., help="Prediction file (schema 
                  engines: str = EnginesOpt, sd_protocol: str = ProtocolOpt, hand_geometry: str = HandGeometryOpt,
                  failure_value: Optional[float] = FailureValueOpt, stable_threshold: float = StableThresholdOpt,
                  sd_replicates: int = SdReplicatesOpt, seed: int = SeedOpt, no_progress: bool = NoProgressOpt,
-                 preset: str = typer.Option("default", "--preset", help="Metrics the report leads with: default | freihand | ho3d | dexycb.")) -> None:
+                 preset: str = typer.Option("default", "--preset", help="Metrics the report leads with: default | freihand | ho3d | dexycb."),
+                 q1: bool = typer.Option(False, "--q1", help="Also q1 (Ferrari-Canny, friction cones mu 0.5, 8 edges) and q1_graspit (GraspTTA's graspit measure) per sample."),
+                 contact_truth: bool = typer.Option(False, "--contact-truth", help="With --gt: contact precision, recall, F1 at 4 mm and 2 mm, and ARCTIC's contact deviation (mm)."),
+                 diversity: bool = typer.Option(False, "--diversity", help="HALO's diversity of the predicted grasps: entropy and cluster size (k-means, 20 clusters, seeded by --seed)."),
+                 stability: str = typer.Option("off", "--stability", help="off | six: also the six-direction test (gravity along +-x, +-y, +-z of the object frame), stable6 per sample, stable6_rate."),
+                 stability_threshold: float = StabilityThresholdOpt, stability_steps: Optional[int] = StabilityStepsOpt) -> None:
     """Score predictions: PD, SIV, contact (and SD); with --gt also MPJPE, MPVPE, F-scores, AUC."""
     from graspeval.evaluate import EvaluateConfig, evaluate
     from graspeval.io import SchemaError
@@ -145,9 +154,11 @@ def evaluate_cmd(pred: Path = typer.Argument(..., help="Prediction file (schema 
 
     try:
         shared = _run_options(workers, scheduler, objects, mano_dir, skip_invalid, engines, sd_protocol, hand_geometry,
-                              failure_value, stable_threshold, sd_replicates, seed, no_progress)
+                              failure_value, stable_threshold, sd_replicates, seed, no_progress, stability,
+                              stability_threshold, stability_steps)
         config = EvaluateConfig(penetration=PenetrationConfig(pd_mode=pd_mode, siv_mode=siv_mode),
-                                simulate=not no_sim, siv_exact=siv_exact, preset=preset, **shared)
+                                simulate=not no_sim, siv_exact=siv_exact, preset=preset, q1=q1,
+                                contact_truth=contact_truth, diversity=diversity, **shared)
         doc = evaluate(pred, out, gt, config)
     except SchemaError as err:
         _fail([str(p) for p in err.problems])
@@ -165,23 +176,29 @@ def sd_cmd(pred: Path = typer.Argument(..., help="Prediction file (schema v1 .np
            protocol: str = ProtocolOpt, hand_geometry: str = HandGeometryOpt,
            failure_value: Optional[float] = FailureValueOpt, stable_threshold: float = StableThresholdOpt,
            skip_invalid: bool = SkipInvalidOpt, sd_replicates: int = SdReplicatesOpt, seed: int = SeedOpt,
-           no_progress: bool = NoProgressOpt) -> None:
+           no_progress: bool = NoProgressOpt,
+           directions: str = typer.Option("one", "--directions", help="one: SD (gravity along the protocol's axis) | six: also the six-direction test (stable6)."),
+           stability_threshold: float = StabilityThresholdOpt, stability_steps: Optional[int] = StabilityStepsOpt) -> None:
     """Simulation Displacement alone: pybullet (obman protocol) and the MuJoCo cross-check; a crash loses only its sample."""
     from graspeval.io import SchemaError
     from graspeval.runner.store import StoreMismatchError
     from graspeval.sd import SDRunConfig, run_sd
 
     try:
+        if directions not in ("one", "six"):
+            raise ValueError(f"--directions: expected one or six, got {directions!r}")
         config = SDRunConfig(**_run_options(workers, scheduler, objects, mano_dir, skip_invalid, engines, protocol,
                                             hand_geometry, failure_value, stable_threshold, sd_replicates, seed,
-                                            no_progress))
+                                            no_progress, "six" if directions == "six" else "off",
+                                            stability_threshold, stability_steps))
         doc = run_sd(pred, out, config)
     except SchemaError as err:
         _fail([str(p) for p in err.problems])
     except (StoreMismatchError, ValueError, FileNotFoundError) as err:
         _fail(str(err))
     sd = "-" if doc["sd_cm"] is None else f"{doc['sd_cm']:.2f}"
-    console.print(f"{out / 'metrics.json'}: {doc['n_samples']} samples, SD {sd} cm, "
+    six = "" if doc.get("stable6_rate") is None else f", stable6 {doc['stable6_rate']:.3f}"
+    console.print(f"{out / 'metrics.json'}: {doc['n_samples']} samples, SD {sd} cm{six}, "
                   f"{doc['n_sim_failed']} simulation failures", highlight=False)
 
 

@@ -17,6 +17,7 @@ from graspeval.report.metrics_json import AUC_ZERO_M
 from graspeval.report.presets import resolve_preset
 from graspeval.report.run_outputs import write_run_outputs
 from graspeval.runner.evaluation import RunConfig, load_inputs, run_samples, sample_jobs
+from graspeval.runner.grasp_options import diversity_doc, grasp_protocol, grasp_spec
 from graspeval.runner.jobs import FSCORE_THRESHOLDS_M, Simulator, WorkerSpec
 
 __all__ = ["EvaluateConfig", "evaluate"]
@@ -32,6 +33,14 @@ class EvaluateConfig(RunConfig):
     simulate: bool = True  # False: --no-sim
     siv_exact: bool = False  # also siv_exact_cm3 by manifold3d booleans (watertight objects only)
     preset: str = "default"  # which metrics the report leads with (graspeval.report.presets)
+    q1: bool = False  # --q1: per-sample Q1 (friction cones) and GraspTTA's graspit measure
+    contact_truth: bool = False  # --contact-truth: contact precision / recall / F1 and deviation against the GT
+    diversity: bool = False  # --diversity: HALO's entropy and cluster size of the predicted grasps (seeded by seed)
+
+    @property
+    def grasp_extras(self) -> tuple[str, ...]:
+        """The per-sample grasp metrics asked for (runner/grasp_jobs.py GRASP_EXTRAS)."""
+        return tuple(name for name, on in (("q1", self.q1), ("contact_truth", self.contact_truth)) if on)
 
 
 def _closed_faces(hs: HandSet, mano_dir: Path | None) -> tuple[np.ndarray, np.ndarray, dict[str, Any], Any]:
@@ -110,7 +119,17 @@ def _protocol(config: EvaluateConfig, pred: HandSet, closed: dict[str, Any], wit
         "evaluation": scope[0],
         "skipped": dict(scope[1]),
         "preset": config.preset,
-    }
+    } | _extra_protocol(config, pred, scope)
+
+
+def _extra_protocol(config: EvaluateConfig, pred: HandSet, scope: tuple[str, dict[str, str]]) -> dict[str, Any]:
+    """Protocol entries of the metrics beyond the paper's, only when asked (other runs keep their record)."""
+    out: dict[str, Any] = {}
+    if scope[0] == "full":
+        out |= grasp_protocol(config.grasp_extras, pred.hand_model)
+    if config.simulate and "simulation" not in scope[1] and config.stability != "off":
+        out["stability"] = config.stability_hook(pred.hand_model).protocol
+    return out
 
 
 def evaluate(pred_path: str | Path, out_dir: str | Path, gt_path: str | Path | None = None,
@@ -131,6 +150,10 @@ def evaluate(pred_path: str | Path, out_dir: str | Path, gt_path: str | Path | N
     """
     pred_path, gt_path = Path(pred_path), None if gt_path is None else Path(gt_path)
     resolve_preset(config.preset)
+    if config.stability != "off" and not config.simulate:
+        raise ValueError("--stability six: the six-direction test runs the simulation, expected no --no-sim")
+    if config.contact_truth and gt_path is None:
+        raise ValueError("--contact-truth: compares the contact with the ground truth, expected --gt")
     inputs = load_inputs(pred_path, gt_path, config)
     pred, gt, reasons = inputs.pred, inputs.gt, inputs.reasons
     scope = _scope(pred, gt)
@@ -150,10 +173,20 @@ def evaluate(pred_path: str | Path, out_dir: str | Path, gt_path: str | Path | N
     protocol = _protocol(config, pred, closed, gt is not None, simulator, scope)
     hashes = {"pred": sha256_file(pred_path), "gt": None if gt_path is None else sha256_file(gt_path),
               "objects_dir": None if config.objects_dir is None else str(Path(config.objects_dir).resolve())}
+    full = scope[0] == "full"
+    stability = config.stability_hook(pred.hand_model) if simulator is not None else None
     spec = WorkerSpec(hand_faces=faces, hand_faces_closed=faces_closed, penetration=config.penetration,
-                      objects_dir=config.objects_dir, simulator=simulator, siv_exact=config.siv_exact)
+                      objects_dir=config.objects_dir, simulator=simulator, siv_exact=config.siv_exact,
+                      grasp=grasp_spec(config.grasp_extras if full else (), pred.hand_model, config.mano_dir,
+                                       config.penetration.contact_include_inside),
+                      stability=stability)
     results = run_samples(out_dir, jobs, spec, {k: v for k, v in protocol.items() if k != "simulation_status"},
                           hashes, config)
     object_ids = {str(s): "" if pred.object_id is None else str(pred.object_id[i]) for i, s in enumerate(pred.sample_id)}
+    extra = None
+    if config.diversity:
+        evaluated = {r.sample_id for r in results if r.status == "ok"}
+        joints = [j.hand_joints for j in jobs if j.sample_id in evaluated and j.hand_joints is not None]
+        extra = diversity_doc(np.asarray(joints) if joints else None, pred.hand_model, config.mano_dir, config.seed)
     return write_run_outputs(out_dir, results, object_ids, protocol, reasons, pred_path, gt_path, config.objects_dir,
-                             config.mano_dir, config.report)
+                             config.mano_dir, config.report, extra)

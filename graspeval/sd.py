@@ -40,7 +40,8 @@ def run_sd(pred_path: str | Path, out_dir: str | Path, config: SDRunConfig = SDR
 
     Returns:
         the metrics.json document (sd_cm, sd_std_cm, sd_mujoco_cm, sd_engine_agreement, n_sim_failed,
-        sd_crosscheck, protocol.simulation; the geometry and accuracy metrics are null).
+        sd_crosscheck, protocol.simulation; the geometry and accuracy metrics are null; with
+        ``config.stability == "six"`` also stable6_rate and the six-direction keys, protocol.stability).
     """
     pred_path = Path(pred_path)
     inputs = load_inputs(pred_path, None, config)
@@ -51,10 +52,13 @@ def run_sd(pred_path: str | Path, out_dir: str | Path, config: SDRunConfig = SDR
     faces = pred.hand_faces if pred.hand_model == "custom" else load_topology(pred.hand_model, config.mano_dir).faces
     jobs = sample_jobs(pred, None, None, None, set(inputs.reasons))
     protocol = {"command": "sd", "hand_model": pred.hand_model, "simulation": simulator.protocol}
+    stability = config.stability_hook(pred.hand_model)  # --directions six; None: the SD alone
+    if stability is not None:
+        protocol["stability"] = stability.protocol
     hashes = {"pred": sha256_file(pred_path),
               "objects_dir": None if config.objects_dir is None else str(Path(config.objects_dir).resolve())}
     spec = WorkerSpec(hand_faces=faces, hand_faces_closed=faces, objects_dir=config.objects_dir,
-                      simulator=simulator, geometry_metrics=False)
+                      simulator=simulator, geometry_metrics=False, stability=stability)
     results = run_samples(out_dir, jobs, spec, protocol, hashes, config, isolated=True)
     object_ids = {str(s): str(o) for s, o in zip(pred.sample_id, pred.object_id)}
     return write_run_outputs(out_dir, results, object_ids, {**protocol, "simulation_status": "on"}, inputs.reasons,

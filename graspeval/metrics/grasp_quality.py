@@ -83,17 +83,19 @@ def grasp_contacts(hand_verts: np.ndarray, hand_labels: np.ndarray, surface: Sur
     if labels.shape != (len(verts),) or inside.shape != (len(verts),) or inside.dtype != bool:
         raise ValueError(f"hand_labels, inside: expected ({len(verts)},) int and bool, got {labels.shape} "
                          f"{labels.dtype} and {inside.shape} {inside.dtype}")
-    sd = surface_distance(verts, surface, max_distance_m=threshold_m)
-    touching = inside | (sd.distance <= threshold_m)
-    signed = np.where(inside, -sd.distance, sd.distance)
+    near = surface_distance(verts, surface, max_distance_m=threshold_m).distance <= threshold_m
+    touching = np.flatnonzero(inside | near)
+    sd = surface_distance(verts[touching], surface)  # exact for the deep inside vertices too (no cap)
+    signed = np.where(inside[touching], -sd.distance, sd.distance)
     chosen = []
     for part in np.unique(labels[touching]):
-        members = np.flatnonzero(touching & (labels == part))
+        members = np.flatnonzero(labels[touching] == part)
         chosen.append(members[np.argmin(signed[members])])
     chosen = np.asarray(chosen, dtype=np.int64)
     tris = surface.tris[sd.triangle[chosen]]
     normals = _unit(np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0]))
-    return Contacts(sd.closest[chosen].reshape(-1, 3), normals.reshape(-1, 3), labels[chosen].astype(np.int64))
+    return Contacts(sd.closest[chosen].reshape(-1, 3), normals.reshape(-1, 3),
+                    labels[touching][chosen].astype(np.int64))
 
 
 def _tangents(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

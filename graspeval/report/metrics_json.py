@@ -17,6 +17,7 @@ from graspeval.metrics.penetration import MODE_NOTES, PD_CONFIRM_TOL_M
 from graspeval.metrics.pose import auc_pck
 from graspeval.physics.crosscheck import crosscheck_summary
 from graspeval.physics.jitter import run_jitter_summary
+from graspeval.report.grasp_summary import EXTRA_COLUMN_UNITS, grasp_summary
 
 __all__ = [
     "METRICS_SCHEMA",
@@ -121,7 +122,7 @@ def per_sample_rows(results: Sequence[Any], object_ids: Mapping[str, str],
         row: dict[str, Any] = {"sample_id": r.sample_id, "object_id": object_ids.get(r.sample_id, ""),
                                "status": r.status, "error": r.error or ""}
         for key in columns[4:]:
-            src, factor = _MEANS.get(key) or _ARTEFACT_COLUMNS.get(key) or (key, None)
+            src, factor = _MEANS.get(key) or _ARTEFACT_COLUMNS.get(key) or EXTRA_COLUMN_UNITS.get(key) or (key, None)
             value = m.get(src)
             if value is not None and factor is not None:
                 value = float(value) * factor
@@ -204,7 +205,8 @@ def replicate_metrics(ok: Sequence[Mapping[str, Any]], summary: Mapping[str, Any
 
 
 def write_metrics(out_dir: str | Path, results: Sequence[Any], object_ids: Mapping[str, str],
-                  protocol: Mapping[str, Any], invalid: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+                  protocol: Mapping[str, Any], invalid: Sequence[Mapping[str, Any]],
+                  extra: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """Write ``metrics.json`` and ``per_sample.csv`` atomically into ``out_dir``; return the JSON dict.
 
     Args:
@@ -212,6 +214,7 @@ def write_metrics(out_dir: str | Path, results: Sequence[Any], object_ids: Mappi
         object_ids: sample_id -> object_id.
         protocol: every parameter of the run.
         invalid: [{"sample_id", "reasons"}] for samples skipped before evaluation.
+        extra: set-level keys computed by the caller (--diversity), added as they are; None: none.
     """
     out_dir = Path(out_dir)
     ok = [r.metrics for r in results if r.status == "ok"]
@@ -237,6 +240,9 @@ def write_metrics(out_dir: str | Path, results: Sequence[Any], object_ids: Mappi
     if doc["sd_jitter"] is not None:  # replicated SD: its single-run mean, noise and verdict probability
         columns = SAMPLE_COLUMNS + REPLICATE_COLUMNS
         doc |= replicate_metrics(ok, doc["sd_jitter"])
+    grasp_doc, grasp_columns = grasp_summary(ok, protocol)  # only what the run asked for (--q1, --stability, ...)
+    doc |= grasp_doc | dict(extra or {})
+    columns = columns + grasp_columns
     doc["protocol"] = dict(protocol)
     doc["invalid"] = [dict(i) for i in invalid]
     doc["failed"] = [{"sample_id": r.sample_id, "error": r.error} for r in results if r.status != "ok"]

@@ -7,6 +7,7 @@ the protocol record each command writes.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -17,14 +18,17 @@ import numpy as np
 from graspeval.io.library import library_validators
 from graspeval.io.schema import HandSet, Problem, SchemaError, read_hand_set
 from graspeval.physics.config import SimConfig
-from graspeval.physics.simulator import ENGINES, STABLE_THRESHOLD_CM, SDSimulator, make_simulator
+from graspeval.physics.simulator import ENGINES, STABLE_THRESHOLD_CM, SDSimulator, hand_labels_for, make_simulator
+from graspeval.physics.stability import STABLE6_THRESHOLD_CM, SixDirectionStability
 from graspeval.runner.execute import run_jobs
 from graspeval.runner.jobs import SampleJob, WorkerSpec
 from graspeval.runner.store import ResultStore, StoredResult
 
-__all__ = ["AUTO_SAMPLES_PER_WORKER", "AUTO_WORKERS", "Inputs", "RunConfig", "load_inputs", "resolve_workers",
+__all__ = ["AUTO_SAMPLES_PER_WORKER", "AUTO_WORKERS", "STABILITY_MODES", "Inputs", "RunConfig", "load_inputs",
+           "resolve_workers",
            "run_samples", "sample_jobs"]
 
+STABILITY_MODES = ("off", "six")
 AUTO_WORKERS = "auto"  # --workers auto: one process per core this process may use
 ERR_WORKERS = "--workers: expected a whole number >= 1 or 'auto', got {value!r}"
 
@@ -75,6 +79,24 @@ class RunConfig:
     cache_dir: Path | None = None  # decompositions (default graspeval.assets.objects.default_cache_dir())
     sd_replicates: int = 0  # K extra pybullet runs per sample, the scene translated; sd_cm their mean (physics.jitter)
     seed: int = 0  # the replicate offsets' seed
+    stability: str = "off"  # "six": the six-direction test (physics/stability.py) beside SD
+    stability_threshold_cm: float = STABLE6_THRESHOLD_CM  # a direction holds when the object moves less, cm
+    stability_steps: int | None = None  # steps of each direction's run (sim.time_step each); None: the SD's
+
+    def stability_hook(self, hand_model: str) -> SixDirectionStability | None:
+        """The six-direction hook these options describe (``--stability six``), or None when it is off."""
+        if self.stability not in STABILITY_MODES:
+            raise ValueError(f"--stability: expected one of {', '.join(STABILITY_MODES)}, got {self.stability!r}")
+        if self.stability == "off":
+            return None
+        sim = dataclasses.replace(self.sim, hand_geometry=self.hand_geometry)
+        if self.stability_steps is not None:
+            if self.stability_steps < 1:
+                raise ValueError(f"--stability-steps: expected >= 1, got {self.stability_steps}")
+            sim = dataclasses.replace(sim, n_steps=int(self.stability_steps))
+        return SixDirectionStability(config=sim, engines=self.engines, hand_labels=hand_labels_for(hand_model, self.mano_dir),
+                                     threshold_cm=float(self.stability_threshold_cm),
+                                     cache_dir=None if self.cache_dir is None else str(self.cache_dir))
 
     def simulator(self, hand_model: str) -> SDSimulator:
         """The SD hook these options describe, for a prediction file's hand model."""

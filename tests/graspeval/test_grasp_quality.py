@@ -193,3 +193,12 @@ def test_bad_input():
     with pytest.raises(ValueError, match="hand_labels, inside"):
         grasp_contacts(np.zeros((4, 3)), np.zeros(3, int), build_surface_index(np.eye(3), np.array([[0, 1, 2]])),
                        np.zeros(4, bool))
+
+
+def test_a_part_deep_inside_still_gives_its_surface_contact(ball):
+    # a pad 1 cm inside the sphere: farther than 4 mm from the surface, but inside, so it touches
+    verts, _, labels = _custom_hand(np.array([[0.02, 0, 0]]))
+    c = grasp_contacts(verts, labels, ball.surface, ball.inside(verts))
+    assert c.parts.tolist() == [0]
+    assert np.isfinite(c.points).all()
+    np.testing.assert_allclose(np.linalg.norm(c.points, axis=1), 0.03, atol=5e-4)
