@@ -7,7 +7,7 @@ from typing import Sequence
 
 import numpy as np
 
-__all__ = ["SD_PLOT_FLOOR_CM", "histogram_png", "pareto_front", "pareto_png", "scatter_png", "sd_agreement_png"]
+__all__ = ["SD_PLOT_FLOOR_CM", "grouped_bars_png", "histogram_png", "pareto_front", "pareto_png", "scatter_png", "sd_agreement_png"]
 
 _BLUE, _RED, _GREY = "#3b6ea8", "#c0392b", "#8c959f"
 SD_PLOT_FLOOR_CM = 0.01  # SDs are drawn on log axes; smaller values (a held object) are drawn at this floor
@@ -40,6 +40,29 @@ def histogram_png(values: Sequence[float], xlabel: str, title: str, bins: int = 
     ax.axvline(float(v.mean()), color=_RED, linewidth=1.2, label=f"mean {v.mean():.3g}")
     ax.set_xlabel(xlabel)
     ax.set_ylabel("samples")
+    ax.set_title(title, fontsize=10)
+    ax.legend(fontsize=8, frameon=False)
+    return _png(fig)
+
+
+def grouped_bars_png(groups: Sequence[str], series: Sequence[Sequence[float | None]], labels: Sequence[str],
+                     ylabel: str, xlabel: str, title: str, ylim: tuple[float, float] | None = (0.0, 1.0)) -> bytes:
+    """Grouped bars: one group per entry of ``groups`` (x axis), one bar per series (None: no bar)."""
+    if any(len(v) != len(groups) for v in series) or len(series) != len(labels) or not series:
+        raise ValueError(f"series: expected one or more series of {len(groups)} values, one label each, got "
+                         f"{[len(v) for v in series]} and {len(labels)} labels")
+    fig = _figure(4.8, 3.0)
+    ax = fig.add_subplot()
+    x = np.arange(len(groups))
+    width = 0.8 / len(series)
+    for k, (values, label) in enumerate(zip(series, labels)):
+        v = np.array([np.nan if r is None else r for r in values], dtype=float)
+        ax.bar(x + (k - (len(series) - 1) / 2) * width, v, width, label=label, color=(_BLUE, _RED, _GREY)[k % 3])
+    ax.set_xticks(x, list(groups))
+    if ylim is not None:
+        ax.set_ylim(*ylim)
+    ax.set_ylabel(ylabel)
+    ax.set_xlabel(xlabel)
     ax.set_title(title, fontsize=10)
     ax.legend(fontsize=8, frameon=False)
     return _png(fig)

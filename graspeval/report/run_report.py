@@ -12,13 +12,14 @@ from graspeval.assets.objects import ObjectLibrary
 from graspeval.report.crosscheck_section import (BENCHMARKS_PATH, calibrated_agreement, crosscheck_blocks, is_screening,
                                                  screening_note)
 from graspeval.report.html import write_html
+from graspeval.report.grasp_section import grasp_blocks
 from graspeval.report.jitter_section import jitter_blocks
 from graspeval.report.markdown import (Block, Bullets, Figure, Gallery, Heading, Paragraph, Table, fmt_value,
                                        write_markdown)
 from graspeval.report.pictures import worst_sample_pictures
 from graspeval.report.plots import histogram_png, scatter_png
 from graspeval.report.presets import PRESETS, resolve_preset
-from graspeval.report.rundir import METRIC_BY_KEY, METRICS, RunData, load_run
+from graspeval.report.rundir import METRIC_BY_KEY, METRICS, OPTIONAL_METRICS, RunData, load_run
 
 __all__ = ["HEADLINE", "build_run_report", "penetration_note", "write_report"]
 
@@ -129,7 +130,8 @@ def _summary(run: RunData) -> list[Block]:
 def _headline(run: RunData) -> list[Block]:
     preset = resolve_preset((run.metrics.get("protocol") or {}).get("preset"))
     rows = tuple((METRIC_BY_KEY[k].label, _cell(k, run), METRIC_BY_KEY[k].unit or "ratio") for k in preset.headline)
-    rest = tuple((s.label, _cell(s.key, run), s.unit or "ratio") for s in METRICS if s.key not in preset.headline)
+    rest = tuple((s.label, _cell(s.key, run), s.unit or "ratio") for s in METRICS if s.key not in preset.headline
+                 and not (s.key in OPTIONAL_METRICS and run.metrics.get(s.key) is None))  # not asked: not listed
     caption = "SD: mean ± standard deviation over samples. Dataset PD is the mean of per-sample maxima."
     if preset.name != "default":
         caption = f"Preset {preset.name}: {preset.description}. " + caption
@@ -262,6 +264,7 @@ def build_run_report(run: RunData, k_worst: int = 8, benchmarks_path: str | Path
     return ([Heading(f"graspeval report: {run.name}", 1)] + penetration_note(run)
             + screening_note(run, benchmarks_path) + _summary(run) + _headline(run) + _per_object(run)
             + _distributions(run) + _worst(run, k_worst) + crosscheck_blocks(run, k_worst) + jitter_blocks(run)
+            + grasp_blocks(run)
             + _problems(run) + _protocol(run))
 
 

@@ -13,6 +13,7 @@ from graspeval.files import atomic_write_text, sha256_file
 __all__ = [
     "METRICS",
     "METRIC_BY_KEY",
+    "OPTIONAL_METRICS",
     "SOURCES_NAME",
     "MetricSpec",
     "RunData",
@@ -72,7 +73,23 @@ METRICS: tuple[MetricSpec, ...] = (
     MetricSpec("auc_unaligned", "AUC 0-50mm unaligned", "", "higher", None, ".3f"),
     MetricSpec("auc_rr", "AUC 0-50mm root-relative", "", "higher", None, ".3f"),
     MetricSpec("auc_st", "AUC 0-50mm scale-translation", "", "higher", None, ".3f"),
+) + (  # the metrics a run has only when asked (--stability six, --q1, --contact-truth, --diversity): OPTIONAL_METRICS
+    MetricSpec("stable6_rate", "six-direction stability (pybullet)", "", "higher", "stable6", ".3f"),
+    MetricSpec("stable6_rate_mujoco", "six-direction stability (MuJoCo)", "", "higher", "stable6_mujoco", ".3f"),
+    MetricSpec("stable6_engine_agreement", "six-direction engine agreement", "", "higher", None, ".3f"),
+    MetricSpec("q1", "Q1 (Ferrari-Canny, friction cones)", "", "higher", "q1", ".4f"),
+    MetricSpec("q1_graspit", "graspit measure (GraspTTA; lower: closer to closure)", "", "lower", "q1_graspit", ".3f"),
+    MetricSpec("contact_precision", "contact precision @4mm", "", "higher", "contact_precision", ".3f"),
+    MetricSpec("contact_recall", "contact recall @4mm", "", "higher", "contact_recall", ".3f"),
+    MetricSpec("contact_f1", "contact F1 @4mm", "", "higher", "contact_f1", ".3f"),
+    MetricSpec("contact_f1_2mm", "contact F1 @2mm", "", "higher", "contact_f1_2mm", ".3f"),
+    MetricSpec("contact_dev_mm", "contact deviation (ARCTIC)", "mm", "lower", "contact_dev_mm"),
+    MetricSpec("diversity_entropy", "diversity entropy (HALO)", "", "higher", None, ".3f"),
+    MetricSpec("diversity_cluster_cm", "diversity cluster size (HALO)", "cm", "higher", None),
 )
+OPTIONAL_METRICS = frozenset(("stable6_rate", "stable6_rate_mujoco", "stable6_engine_agreement", "q1", "q1_graspit",
+                              "contact_precision", "contact_recall", "contact_f1", "contact_f1_2mm", "contact_dev_mm",
+                              "diversity_entropy", "diversity_cluster_cm"))
 METRIC_BY_KEY: dict[str, MetricSpec] = {m.key: m for m in METRICS}
 
 
