@@ -146,3 +146,5 @@ def test_sd_six_directions(tmp_path):
             assert doc[f"stable6_rate{suffix}_{k}"] == pytest.approx(np.mean([h[j] for h in held]))
     both = [int(r["stable6"]) == int(r["stable6_mujoco"]) for r in rows]
     assert doc["stable6_engine_agreement"] == pytest.approx(np.mean(both))
+    md = (tmp_path / "six" / "report.md").read_text()
+    assert "## Six-direction stability" in md and "stability_directions.png" in md
