@@ -81,9 +81,11 @@ class SixDirectionStability:
 
     pybullet runs the SD protocol's scene (``config.hand_geometry``: the concave hand by default) once per
     direction; MuJoCo compiles the convex-hand scene once and steps it six times with the gravity vector
-    changed. Duration: ``config.n_steps`` x ``config.time_step`` (the SD's 35 x 1/240 s by default, so the six
-    runs cost six SD runs; GenDexGrasp uses 50 x 1/60 s). Returns ``stability_fields()`` (pybullet),
-    ``stability_fields("_mujoco")`` and ``stable6_error`` (each failed direction's reason, or None).
+    changed; as the SD's cross-check, pybullet also runs that convex hand (``_convex_hand``), so the engines are
+    compared apart from the hand's geometry. Duration: ``config.n_steps`` x ``config.time_step`` (the SD's 35 x
+    1/240 s by default, so the six runs cost six SD runs; GenDexGrasp uses 50 x 1/60 s). Returns
+    ``stability_fields()`` (pybullet), ``stability_fields("_convex_hand")`` and ``stability_fields("_mujoco")``
+    (with MuJoCo) and ``stable6_error`` (each failed direction's reason, or None).
     """
 
     config: SimConfig = SimConfig()
@@ -114,26 +116,27 @@ class SixDirectionStability:
     def _labels(self, n: int) -> np.ndarray | None:
         return self.hand_labels if self.hand_labels is not None and len(self.hand_labels) == n else None
 
-    def _pybullet(self, args: tuple, com: np.ndarray, key: Any, axes: np.ndarray, errors: list[str]) -> list:
-        session = _session(self.config)
+    def _pybullet(self, config: SimConfig, args: tuple, com: np.ndarray, key: Any, axes: np.ndarray,
+                  errors: list[str], name: str, hand_parts: list | None = None) -> list:
+        session = _session(config)
         labels = self._labels(len(args[0]))
         disp: list[float | None] = []
-        for name, axis in zip(DIRECTIONS, axes):
+        for direction, axis in zip(DIRECTIONS, axes):
             # a session reads its config when it resets the world: the gravity of this direction
-            session.config = dataclasses.replace(self.config, gravity_axis=tuple(float(a) for a in axis))
+            session.config = dataclasses.replace(config, gravity_axis=tuple(float(a) for a in axis))
             try:
-                disp.append(100.0 * session.simulate(*args, object_key=key, object_com=com, hand_labels=labels).sd_m)
+                disp.append(100.0 * session.simulate(*args, object_key=key, object_com=com, hand_labels=labels,
+                                                     hand_parts=hand_parts).sd_m)
             except SimulationError as err:
-                errors.append(f"pybullet {name}: {type(err).__name__}: {err}")
+                errors.append(f"{name} {direction}: {type(err).__name__}: {err}")
                 disp.append(None)
         return disp
 
-    def _mujoco(self, args: tuple, com: np.ndarray, axes: np.ndarray, errors: list[str]) -> list:
+    def _mujoco(self, args: tuple, com: np.ndarray, axes: np.ndarray, errors: list[str], hulls: list) -> list:
         convex = dataclasses.replace(self.config, hand_geometry="convex")
         labels = self._labels(len(args[0]))
         try:
-            model = compile_scene(*args, convex, object_com=com, hand_labels=labels,
-                                  hand_parts=hand_convex_parts(args[0], args[1], labels=labels))
+            model = compile_scene(*args, convex, object_com=com, hand_labels=labels, hand_parts=hulls)
         except SimulationError as err:
             errors.append(f"mujoco: {type(err).__name__}: {err}")
             return [None] * 6
@@ -157,9 +160,15 @@ class SixDirectionStability:
         args = (hand_verts, hand_faces, parts, object_pose)
         errors: list[str] = []
         out: dict[str, Any] = {}
+        key = (model.object_id, id(model))
         if "pybullet" in self.engines:
-            out |= _verdict(self._pybullet(args, com, (model.object_id, id(model)), axes, errors), self.threshold_cm, "")
+            out |= _verdict(self._pybullet(self.config, args, com, key, axes, errors, "pybullet"), self.threshold_cm, "")
         if "mujoco" in self.engines:
-            out |= _verdict(self._mujoco(args, com, axes, errors), self.threshold_cm, "_mujoco")
+            hulls = hand_convex_parts(hand_verts, hand_faces, labels=self._labels(len(hand_verts)))
+            if self.config.hand_geometry != "convex":  # the same convex hand in pybullet: engine apart from geometry
+                convex = dataclasses.replace(self.config, hand_geometry="convex")
+                out |= _verdict(self._pybullet(convex, args, com, key, axes, errors, "pybullet convex hand", hulls),
+                                self.threshold_cm, "_convex_hand")
+            out |= _verdict(self._mujoco(args, com, axes, errors, hulls), self.threshold_cm, "_mujoco")
         out["stable6_error"] = "; ".join(errors) if errors else None
         return out

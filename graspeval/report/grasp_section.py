@@ -19,8 +19,11 @@ def _stability(run: RunData) -> list[Block]:
     if not protocol:
         return []
     m = run.metrics
-    engines = [("pybullet (SD hand)", "")] + ([("MuJoCo (convex hand)", "_mujoco")] if "mujoco" in protocol["engines"]
-                                                else [])
+    engines = [("pybullet (SD hand)", "")]
+    if m.get("stable6_rate_convex_hand") is not None:
+        engines.append(("pybullet (convex hand)", "_convex_hand"))
+    if "mujoco" in protocol["engines"]:
+        engines.append(("MuJoCo (convex hand)", "_mujoco"))
     rates = [[m.get(f"stable6_rate{s}_{k}") for k in DIRECTION_KEYS] for _, s in engines]
     rows = tuple((label, fmt_value(m.get(f"stable6_rate{s}"), ".3f"), fmt_value(m.get(f"stable6_count{s}"), ".2f"),
                   *(fmt_value(r, ".3f") for r in rate)) for (label, s), rate in zip(engines, rates))
@@ -36,14 +39,16 @@ def _stability(run: RunData) -> list[Block]:
         Figure(grouped_bars_png([f"g {d}" for d in DIRECTIONS], rates, [e for e, _ in engines], "share of samples held",
                                 "gravity along the object's model axes", "share of samples held per gravity direction"),
                "stability_directions", "per-direction stability bar chart")]
-    agreement = m.get("stable6_agreement")
-    if agreement:
-        blocks.append(Paragraph(f"Engine agreement on stable6: {fmt_value(agreement['stable6'], '.3f')} of "
-                                f"{agreement['n']} samples; per direction "
-                                + ", ".join(f"{d} {fmt_value(agreement[k], '.3f')}" for d, k in zip(DIRECTIONS,
-                                                                                                    DIRECTION_KEYS))
-                                + ". MuJoCo collides one convex hull per hand part, so part of the disagreement is the "
-                                  "hand's geometry, not the engine.", note=True))
+    agreement = m.get("stable6_agreement") or {}
+    names = {"protocol_vs_mujoco": "pybullet (SD hand) vs MuJoCo", "convex_hand_vs_mujoco":
+             "pybullet vs MuJoCo, same convex hand", "protocol_vs_convex_hand": "SD hand vs convex hand, pybullet"}
+    rows = tuple((names.get(n, n), str(a["n"]), fmt_value(a["stable6"], ".3f"), *(fmt_value(a[k], ".3f")
+                                                                                  for k in DIRECTION_KEYS))
+                 for n, a in agreement.items())
+    if rows:
+        blocks.append(Table(("pair", "samples", "stable6 agrees", *(f"{d} agrees" for d in DIRECTIONS)), rows,
+                            "stability-agreement", "MuJoCo collides one convex hull per hand part: the convex-hand "
+                            "pybullet run separates the engine from the hand's geometry"))
     return blocks
 
 

@@ -13,7 +13,7 @@ __all__ = ["CONTACT_TRUTH_COLUMNS", "EXTRA_COLUMN_UNITS", "Q1_COLUMNS", "STABILI
 Q1_COLUMNS = ("q1", "q1_contacts", "q1_graspit")
 CONTACT_TRUTH_COLUMNS = ("contact_precision", "contact_recall", "contact_f1", "contact_precision_2mm",
                          "contact_recall_2mm", "contact_f1_2mm", "contact_dev_mm")
-STABILITY_COLUMNS = stability_fields("") + stability_fields("_mujoco") + ("stable6_error",)
+STABILITY_COLUMNS = stability_fields("") + stability_fields("_convex_hand") + stability_fields("_mujoco") + ("stable6_error",)
 # column -> (stored per-sample key, factor to report units), for the columns that change unit
 EXTRA_COLUMN_UNITS = {"contact_dev_mm": ("contact_dev_m", 1000.0)}
 
@@ -47,13 +47,14 @@ def _rates(ok: Sequence[Mapping[str, Any]], suffix: str, threshold_cm: float) ->
     return out
 
 
-def _agreement(ok: Sequence[Mapping[str, Any]], threshold_cm: float) -> dict[str, Any]:
-    both = [m for m in ok if m.get("stable6") is not None and m.get("stable6_mujoco") is not None]
-    out: dict[str, Any] = {"n": len(both), "stable6": _mean(np.array([m["stable6"] == m["stable6_mujoco"] for m in both],
-                                                                       dtype=float))}
+def _agreement(ok: Sequence[Mapping[str, Any]], threshold_cm: float, a: str, b: str) -> dict[str, Any]:
+    """Share of samples whose verdicts of runs ``a`` and ``b`` (field suffixes) agree, stable6 and per direction."""
+    both = [m for m in ok if m.get(f"stable6{a}") is not None and m.get(f"stable6{b}") is not None]
+    out: dict[str, Any] = {"n": len(both), "stable6": _mean(np.array([m[f"stable6{a}"] == m[f"stable6{b}"]
+                                                                       for m in both], dtype=float))}
     for k in DIRECTION_KEYS:
-        pairs = [(m[f"disp6_{k}_cm"], m[f"disp6_mujoco_{k}_cm"]) for m in both]
-        out[k] = _mean(np.array([(a < threshold_cm) == (b < threshold_cm) for a, b in pairs], dtype=float))
+        pairs = [(m[f"disp6{a}_{k}_cm"], m[f"disp6{b}_{k}_cm"]) for m in both]
+        out[k] = _mean(np.array([(x < threshold_cm) == (y < threshold_cm) for x, y in pairs], dtype=float))
     return out
 
 
@@ -66,8 +67,8 @@ def grasp_summary(ok: Sequence[Mapping[str, Any]], protocol: Mapping[str, Any]) 
     Keys: q1 (mean), q1_force_closure (share with q1 > 0), q1_graspit (mean over the samples where a finger
     touches) and q1_graspit_n; contact_precision / recall / f1 (+ _2mm) and contact_dev_mm (means);
     stable6_rate (mean of stable6), stable6_count (mean), stable6_rate_<dir> per direction, the same with
-    _mujoco, and stable6_engine_agreement (share of samples whose stable6 verdicts agree) with
-    stable6_agreement (per direction and n).
+    _convex_hand (pybullet on MuJoCo's convex hand) and _mujoco, stable6_engine_agreement (share of samples whose
+    stable6 verdicts agree, protocol against MuJoCo) and stable6_agreement (each pair of runs, per direction, n).
     """
     doc: dict[str, Any] = {}
     columns: tuple[str, ...] = ()
@@ -81,11 +82,17 @@ def grasp_summary(ok: Sequence[Mapping[str, Any]], protocol: Mapping[str, Any]) 
     if stability:
         threshold = float(stability["threshold_cm"])
         doc |= _rates(ok, "", threshold)
+        columns += stability_fields("")
         if "mujoco" in stability["engines"]:
-            doc |= _rates(ok, "_mujoco", threshold)
-            agreement = _agreement(ok, threshold)
-            doc["stable6_engine_agreement"] = agreement["stable6"]
-            doc["stable6_agreement"] = agreement
+            convex = any(m.get("stable6_convex_hand") is not None for m in ok)
+            for suffix in ("_convex_hand", "_mujoco") if convex else ("_mujoco",):
+                doc |= _rates(ok, suffix, threshold)
+                columns += stability_fields(suffix)
+            pairs = {"protocol_vs_mujoco": ("", "_mujoco")}
+            if convex:
+                pairs |= {"convex_hand_vs_mujoco": ("_convex_hand", "_mujoco"), "protocol_vs_convex_hand": ("", "_convex_hand")}
+            doc["stable6_agreement"] = {name: _agreement(ok, threshold, a, b) for name, (a, b) in pairs.items()}
+            doc["stable6_engine_agreement"] = doc["stable6_agreement"]["protocol_vs_mujoco"]["stable6"]
         doc["n_stable6_failed"] = sum(1 for m in ok if m.get("stable6_error") is not None)
-        columns += STABILITY_COLUMNS
+        columns += ("stable6_error",)
     return doc, columns

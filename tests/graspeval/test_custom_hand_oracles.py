@@ -74,7 +74,7 @@ def test_stability_of_custom_pads(setup, tmp_path):
                             "--workers", "1", "--no-progress"])
     assert r.exit_code == 0, r.output
     rows = _rows(tmp_path)
-    for suffix in ("", "_mujoco"):
+    for suffix in ("", "_convex_hand", "_mujoco"):
         counts = {s: int(rows[s][f"stable6_count{suffix}"]) for s in SAMPLES}
         assert counts["cage"] == 6 and rows["cage"][f"stable6{suffix}"] == "1"  # closed in: held every way
         assert counts["far"] == 0  # nothing holds it: it falls every way

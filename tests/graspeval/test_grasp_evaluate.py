@@ -137,7 +137,7 @@ def test_sd_six_directions(tmp_path):
     doc = json.loads((tmp_path / "six" / "metrics.json").read_text())
     rows = list(csv.DictReader((tmp_path / "six" / "per_sample.csv").open()))
     assert doc["protocol"]["stability"]["directions"] == ["+x", "-x", "+y", "-y", "+z", "-z"]
-    for suffix in ("", "_mujoco"):
+    for suffix in ("", "_convex_hand", "_mujoco"):
         held = [[float(r[f"disp6{suffix}_{k}_cm"]) < 2.0 for k in DIRECTION_KEYS] for r in rows]
         assert [int(r[f"stable6_count{suffix}"]) for r in rows] == [sum(h) for h in held]
         assert [int(r[f"stable6{suffix}"]) for r in rows] == [int(all(h)) for h in held]
@@ -146,5 +146,7 @@ def test_sd_six_directions(tmp_path):
             assert doc[f"stable6_rate{suffix}_{k}"] == pytest.approx(np.mean([h[j] for h in held]))
     both = [int(r["stable6"]) == int(r["stable6_mujoco"]) for r in rows]
     assert doc["stable6_engine_agreement"] == pytest.approx(np.mean(both))
+    same = [int(r["stable6_convex_hand"]) == int(r["stable6_mujoco"]) for r in rows]
+    assert doc["stable6_agreement"]["convex_hand_vs_mujoco"]["stable6"] == pytest.approx(np.mean(same))
     md = (tmp_path / "six" / "report.md").read_text()
     assert "## Six-direction stability" in md and "stability_directions.png" in md

@@ -69,6 +69,7 @@ def test_unsupported_object_falls_in_every_direction():
     fall_mujoco = 100 * free_fall_distance(SimConfig())  # no damping: g dt^2 n (n + 1) / 2
     for k in DIRECTION_KEYS:
         assert out[f"disp6_{k}_cm"] == pytest.approx(fall_bullet, abs=1e-5)
+        assert out[f"disp6_convex_hand_{k}_cm"] == pytest.approx(fall_bullet, abs=1e-5)
         assert out[f"disp6_mujoco_{k}_cm"] == pytest.approx(fall_mujoco, abs=1e-5)
     assert (out["stable6"], out["stable6_count"], out["stable6_mujoco"], out["stable6_count_mujoco"]) == (0, 0, 0, 0)
     assert out["stable6_error"] is None
@@ -84,7 +85,8 @@ def test_a_shelf_holds_in_exactly_one_direction(turned):
         pose[:3, :3] = [[0.0, -1, 0], [1, 0, 0], [0, 0, 1]]
     out = _run(hand, pose)
     held, away = ("px", "nx") if turned else ("py", "ny")
-    for suffix, fall in (("", free_fall_distance(SimConfig(), K, K)), ("_mujoco", free_fall_distance(SimConfig()))):
+    bullet, mujoco = free_fall_distance(SimConfig(), K, K), free_fall_distance(SimConfig())
+    for suffix, fall in (("", bullet), ("_convex_hand", bullet), ("_mujoco", mujoco)):
         assert out[f"stable6_count{suffix}"] == 1 and out[f"stable6{suffix}"] == 0
         assert out[f"disp6{suffix}_{held}_cm"] < 0.3
         assert out[f"disp6{suffix}_{away}_cm"] == pytest.approx(100 * fall, abs=1e-5)
@@ -93,7 +95,7 @@ def test_a_shelf_holds_in_exactly_one_direction(turned):
 
 def test_a_closed_cage_holds_in_all_six():
     out = _run(_plates(ALL_SIDES, gap=0.0005))
-    for suffix in ("", "_mujoco"):
+    for suffix in ("", "_convex_hand", "_mujoco"):
         assert (out[f"stable6{suffix}"], out[f"stable6_count{suffix}"]) == (1, 6)
         assert max(out[f"disp6{suffix}_{k}_cm"] for k in DIRECTION_KEYS) < 0.2
 
@@ -104,7 +106,7 @@ def test_the_down_direction_is_the_sd_scene_bit_for_bit():
     sd = simulate_pybullet(hand[0], hand[1], BoxObject().convex_parts(), np.eye(4),
                            object_com=BoxObject().vertices.mean(axis=0))
     assert out["disp6_py_cm"] == 100.0 * sd.sd_m  # model +y = camera +y = the SD's gravity
-    assert "stable6_mujoco" not in out
+    assert "stable6_mujoco" not in out and "stable6_convex_hand" not in out
 
 
 def test_bad_options():
