@@ -70,7 +70,7 @@ def main() -> None:
         ("six directions, pybullet protocol (6 runs)",
          _cpu_ms(lambda i: six_bullet(hv[i], faces, models[i][0], pose[i]), n)),
         ("SD cross-check, MuJoCo + pybullet convex hand", _cpu_ms(lambda i: sd_mujoco(hv[i], faces, models[i][0], pose[i]), n)),
-        ("six directions, MuJoCo (1 compile, 6 steppings)",
+        ("six directions, cross-check: pybullet convex hand x 6 + MuJoCo (1 compile, 6 steppings)",
          _cpu_ms(lambda i: six_mujoco(hv[i], faces, models[i][0], pose[i]), n)),
         ("Q1 + graspit measure", _cpu_ms(lambda i: grasp_metrics(q1, jobs[i], models[i][1], faces), n)),
         ("Q1 alone", _cpu_ms(lambda i: grasp_metrics(q1_only, jobs[i], models[i][1], faces), n)),
