@@ -50,15 +50,15 @@ def contact_deviation(pred_verts: np.ndarray, gt_distance_m: np.ndarray, gt_obje
     """ARCTIC's contact deviation: over the true contact pairs, the mean distance of the predicted hand vertex
     to its object point.
 
-    A true pair is a hand vertex whose true distance to the object is at most ``threshold_m``, with its
-    closest point on the object surface; both hands are in the object's model frame (each brought there by
+    A true pair is a hand vertex whose true distance to the object is at most ``threshold_m``, with its object
+    point (ARCTIC: the nearest object vertex); both hands are in the object's model frame (each brought there by
     its own object pose), so the object point moves with the predicted object.
 
     Args:
         pred_verts: (V, 3) float, metres, predicted hand, object model frame (predicted pose).
-        gt_distance_m: (V,) float, metres, true hand vertex -> object surface distances.
-        gt_object_points: (V, 3) float, metres, model frame, each true vertex's closest surface point
-            (NaN where farther than the threshold is allowed).
+        gt_distance_m: (V,) float, metres, true hand vertex -> object point distances.
+        gt_object_points: (V, 3) float, metres, model frame, each true vertex's object point (NaN where
+            farther than the threshold is allowed).
         threshold_m: metres.
 
     Returns:

@@ -88,7 +88,8 @@ def _contact_truth(run: RunData) -> list[Block]:
         Table(("rule", "precision", "recall", "F1"), rows, "contact-truth",
               "per vertex, both hands' own distances to the object at their own poses; means over samples"),
         Paragraph(f"Contact deviation (ARCTIC): {fmt_value(m.get('contact_dev_mm'), '.2f')} mm, the mean distance of "
-                  "the predicted hand vertex to the object point of each true contact pair (within 3 mm).")]
+                  "the predicted hand vertex to the object vertex of each true contact pair (a true hand vertex within 3 mm of "
+                  "its nearest object vertex).")]
     p, r = run.values("contact_precision"), run.values("contact_recall")
     ids = [s for s in p if s in r]
     if ids:

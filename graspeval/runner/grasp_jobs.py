@@ -75,8 +75,9 @@ def _contact_truth(spec: GraspSpec, hand: np.ndarray, gt_hand: np.ndarray, geom:
                           _contacts(gt_hand, geom, threshold, spec.include_inside))
         out |= {f"contact_precision{suffix}": prf.precision, f"contact_recall{suffix}": prf.recall,
                 f"contact_f1{suffix}": prf.f1}
-    truth = surface_distance(gt_hand, geom.surface, max_distance_m=CDEV_THRESHOLD_M)
-    out["contact_dev_m"] = contact_deviation(hand, truth.distance, truth.closest, CDEV_THRESHOLD_M)
+    # ARCTIC pairs each true hand vertex with its nearest object vertex (its object point moves with the object)
+    distance, nearest = geom.surface.vertex_tree.query(gt_hand)
+    out["contact_dev_m"] = contact_deviation(hand, distance, geom.vertices[nearest], CDEV_THRESHOLD_M)
     return out
 
 

@@ -71,9 +71,9 @@ def grasp_protocol(extras: Sequence[str], hand_model: str) -> dict[str, Any]:
             "empty_sets": "no predicted and no true contact: 1, 1, 1; one side empty: 0",
             "deviation": {"reproduces": "ARCTIC src/utils/eval_modules.py contact deviation",
                           "pairs_m": CDEV_THRESHOLD_M,
-                          "definition": "true hand vertices within pairs_m of the object with their closest surface "
-                                        "point (model frame); mean distance of the predicted vertex (brought into the "
-                                        "model frame by the predicted pose) to that point; null without pairs"}}
+                          "definition": "true hand vertices within pairs_m of their nearest object vertex (ARCTIC's "
+                                        "pairs); per sample the mean distance of the predicted vertex to that object "
+                                        "vertex, both at the predicted pose; null without pairs"}}
     return out
 
 

@@ -14,7 +14,6 @@ from typer.testing import CliRunner
 from graspeval.assets.hands import load_topology
 from graspeval.assets.objects import ObjectLibrary
 from graspeval.cli import app
-from graspeval.geometry.distance import surface_distance
 from graspeval.metrics.diversity import diversity
 from graspeval.metrics.grasp_quality import graspit_measure, q1_grasp
 from graspeval.metrics.penetration import ObjectGeometry
@@ -58,14 +57,15 @@ def test_the_truth_against_itself(truth_run, files):
     doc, rows = truth_run
     for key in ("contact_precision", "contact_recall", "contact_f1", "contact_f1_2mm"):
         assert doc[key] == 1.0, key
-    # deviation of the truth from itself: each true pair's own distance, so the mean of the distances <= 3 mm
+    # deviation of the truth from itself: each true pair's own distance (hand vertex to its nearest object vertex,
+    # ARCTIC's pairs), so the mean of those distances <= 3 mm
     gt = np.load(files["gt"])
     lib, expected = ObjectLibrary(), []
     for i in range(N):
         model = lib.get(str(gt["object_id"][i]))
         pose = gt["object_pose"][i].astype(np.float64)
         hand = (gt["hand_verts"][i].astype(np.float64) - pose[:3, 3]) @ pose[:3, :3]
-        d = surface_distance(hand, ObjectGeometry(model.vertices, model.faces).surface, 0.003).distance
+        d = np.linalg.norm(hand[:, None] - model.vertices[None], axis=2).min(axis=1)  # to the nearest object vertex
         if (d <= 0.003).any():
             expected.append(d[d <= 0.003].mean())
     assert doc["contact_dev_mm"] == pytest.approx(1000 * np.mean(expected), rel=1e-9)
