@@ -187,6 +187,6 @@ def evaluate(pred_path: str | Path, out_dir: str | Path, gt_path: str | Path | N
     if config.diversity:
         evaluated = {r.sample_id for r in results if r.status == "ok"}
         joints = [j.hand_joints for j in jobs if j.sample_id in evaluated and j.hand_joints is not None]
-        extra = diversity_doc(np.asarray(joints) if joints else None, pred.hand_model, config.mano_dir, config.seed)
+        extra = diversity_doc(np.asarray(joints) if joints else None, pred.hand_model, config.seed)
     return write_run_outputs(out_dir, results, object_ids, protocol, reasons, pred_path, gt_path, config.objects_dir,
                              config.mano_dir, config.report, extra)

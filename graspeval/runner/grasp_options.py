@@ -77,12 +77,12 @@ def grasp_protocol(extras: Sequence[str], hand_model: str) -> dict[str, Any]:
     return out
 
 
-def diversity_doc(joints_m: np.ndarray | None, hand_model: str, mano_dir: Any, seed: int) -> dict[str, Any]:
+def diversity_doc(joints_m: np.ndarray | None, hand_model: str, seed: int) -> dict[str, Any]:
     """metrics.json's ``diversity_entropy``, ``diversity_cluster_cm`` and ``diversity`` (protocol and counts).
 
     joints_m: (N, 21, 3) float, metres, the evaluated predictions' joints, or None (none known).
     """
-    side = "right" if hand_model == "custom" else load_hand_model(hand_model, mano_dir).side
+    side = "left" if hand_model.endswith("-left") else "right"  # the topology's name says it (no MANO files needed)
     protocol = {"reproduces": "HALO halo/evaluate_cluster.py diversity()",
                 "features": "21 joints canonicalised to the hand's frame (wrist origin, middle root bone -y, "
                             "normal of middle and index root bones +z), cm, 63 numbers",
