@@ -25,8 +25,7 @@ from graspeval.runner.jobs import SampleJob, WorkerSpec
 from graspeval.runner.store import ResultStore, StoredResult
 
 __all__ = ["AUTO_SAMPLES_PER_WORKER", "AUTO_WORKERS", "STABILITY_MODES", "Inputs", "RunConfig", "load_inputs",
-           "resolve_workers",
-           "run_samples", "sample_jobs"]
+           "resolve_workers", "run_samples", "sample_jobs"]
 
 STABILITY_MODES = ("off", "six")
 AUTO_WORKERS = "auto"  # --workers auto: one process per core this process may use

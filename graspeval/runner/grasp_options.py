@@ -34,7 +34,9 @@ def finger_groups(hand_model: str, mano_dir: Any = None) -> tuple[np.ndarray, ..
 
 
 def grasp_spec(extras: Sequence[str], hand_model: str, mano_dir: Any, include_inside: bool) -> GraspSpec:
-    """The worker's ``GraspSpec`` for the asked extras ("q1", "contact_truth")."""
+    """The worker's ``GraspSpec`` for the asked extras ("q1", "contact_truth"); none asked: no hand model is read."""
+    if not extras:
+        return GraspSpec()
     labels = None if hand_model == "custom" else labels_from_weights(load_hand_model(hand_model, mano_dir).weights)
     return GraspSpec(extras=tuple(extras), hand_labels=labels,
                      finger_groups=finger_groups(hand_model, mano_dir) if "q1" in extras else (),
