@@ -114,3 +114,18 @@ def test_bad_options():
         SixDirectionStability(engines=("bullet",))
     with pytest.raises(ValueError, match="--stability-threshold"):
         SixDirectionStability(threshold_cm=0.0)
+
+
+def test_run_options_build_the_hook():
+    from graspeval.runner.evaluation import RunConfig
+
+    assert RunConfig().stability_hook("openhand-right") is None
+    hook = RunConfig(stability="six", stability_steps=200, stability_threshold_cm=1.5, engines=("pybullet",),
+                     hand_geometry="convex").stability_hook("openhand-right")
+    assert hook.config.n_steps == 200 and hook.threshold_cm == 1.5 and hook.engines == ("pybullet",)
+    assert hook.config.hand_geometry == "convex" and len(hook.hand_labels) == 1646
+    assert hook.protocol["duration_s"] == pytest.approx(200 / 240) and "gravity_axis" not in hook.protocol["scene"]
+    with pytest.raises(ValueError, match="--stability: expected one of off, six"):
+        RunConfig(stability="four").stability_hook("openhand-right")
+    with pytest.raises(ValueError, match="--stability-steps"):
+        RunConfig(stability="six", stability_steps=0).stability_hook("openhand-right")
