@@ -7,7 +7,9 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["OBJECTS", "write_grasp_file"]
+__all__ = ["OBJECTS", "ROOT", "demo_samples", "sd_hook_cost", "write_grasp_file"]
+
+ROOT = Path(__file__).resolve().parents[1]
 
 OBJECTS = ("006_mustard_bottle", "003_cracker_box", "004_sugar_box", "011_banana", "025_mug",
            "061_foam_brick", "021_bleach_cleanser", "035_power_drill")
@@ -54,3 +56,34 @@ def write_grasp_file(path: Path, n: int, seed: int) -> Path:
             objs.append(oid)
     return write_hand_set(path, sample_id=ids[:n], hand_verts=np.array(verts[:n], np.float32),
                           hand_model="openhand-right", object_id=objs[:n], object_pose=np.array(poses[:n], np.float32))
+
+
+def demo_samples(name: str) -> list[tuple]:
+    """(sample_id, hand_verts (V, 3) float64, faces, object model, object_pose (4, 4) float64) of a demo file."""
+    from graspeval.assets.hands import load_topology
+    from graspeval.assets.objects import ObjectLibrary
+    from graspeval.io.schema import read_hand_set
+
+    hs = read_hand_set(ROOT / "assets" / "demo" / f"{name}.npz")
+    if hs.hand_model != "openhand-right":
+        raise ValueError(f"{name}: expected the demo split's openhand-right hands, got {hs.hand_model!r}")
+    faces = load_topology(hs.hand_model).faces
+    library = ObjectLibrary()
+    return [(str(sid), hs.hand_verts[i].astype(np.float64), faces, library.get(str(hs.object_id[i])),
+             hs.object_pose[i].astype(np.float64)) for i, sid in enumerate(hs.sample_id)]
+
+
+def sd_hook_cost(n: int, ks: tuple[int, ...]) -> dict[int, float]:
+    """CPU ms per sample of the SD hook (pybullet only) for each K, in this process, on pred_medium's first n."""
+    from graspeval.physics.simulator import make_simulator
+
+    samples = demo_samples("pred_medium")[:n]
+    out = {}
+    for k in ks:
+        sim = make_simulator("openhand-right", engines=("pybullet",), jitter=k, seed=0)
+        sim(*samples[0][1:])  # warm: session and parts
+        t0 = time.process_time()
+        for _, *scene in samples:
+            sim(*scene)
+        out[k] = 1000.0 * (time.process_time() - t0) / n
+    return out

@@ -19,12 +19,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import time
 from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
+from _common import ROOT, demo_samples, sd_hook_cost
+
 FILES = ("gt", "pred_small", "pred_medium", "pred_large")
 PERTURBATIONS = (("vertex noise 1e-7 m", "noise7"), ("vertex noise 1e-6 m", "noise6"), ("rigid shift 0.1 mm", "shift"))
 SECTION = "SD chaos under float-level perturbation"
@@ -89,37 +89,6 @@ def _noise(rows: dict[str, dict], k: int) -> dict:
             "n_needed_replicated": {kk: int(np.ceil(single / (kk + 1))) for kk in (2, 4, 8)}}
 
 
-def _demo_samples(name: str) -> list[tuple]:
-    """(sample_id, hand_verts (V, 3) float64, faces, object model, object_pose (4, 4) float64) of a demo file."""
-    from graspeval.assets.hands import load_topology
-    from graspeval.assets.objects import ObjectLibrary
-    from graspeval.io.schema import read_hand_set
-
-    hs = read_hand_set(ROOT / "assets" / "demo" / f"{name}.npz")
-    if hs.hand_model != "openhand-right":
-        raise ValueError(f"{name}: expected the demo split's openhand-right hands, got {hs.hand_model!r}")
-    faces = load_topology(hs.hand_model).faces
-    library = ObjectLibrary()
-    return [(str(sid), hs.hand_verts[i].astype(np.float64), faces, library.get(str(hs.object_id[i])),
-             hs.object_pose[i].astype(np.float64)) for i, sid in enumerate(hs.sample_id)]
-
-
-def _cost(n: int, ks: tuple[int, ...]) -> dict[int, float]:
-    """CPU ms per sample of the SD hook (pybullet only) for each K, in this process, on pred_medium's first n."""
-    from graspeval.physics.simulator import make_simulator
-
-    samples = _demo_samples("pred_medium")[:n]
-    out = {}
-    for k in ks:
-        sim = make_simulator("openhand-right", engines=("pybullet",), jitter=k, seed=0)
-        sim(*samples[0][1:])  # warm: session and parts
-        t0 = time.process_time()
-        for _, *scene in samples:
-            sim(*scene)
-        out[k] = 1000.0 * (time.process_time() - t0) / n
-    return out
-
-
 def _ulp(name: str) -> dict[str, dict]:
     """Per-sample SD (the hook in this process) of a demo file as given against one float64 ulp on every hand
     vertex coordinate, and against one ulp on the object pose's translation: what the last bit does."""
@@ -127,7 +96,7 @@ def _ulp(name: str) -> dict[str, dict]:
 
     sim = make_simulator("openhand-right", engines=("pybullet",))
     base, hand, pose = {}, {}, {}
-    for sid, v, faces, model, p in _demo_samples(name):
+    for sid, v, faces, model, p in demo_samples(name):
         base[sid] = sim(v, faces, model, p)["sd_cm"]
         again = sim(v.copy(), faces, model, p.copy())["sd_cm"]
         if again != base[sid]:
@@ -198,7 +167,7 @@ def main(argv=None) -> None:
         print(name, json.dumps(changes[name]), json.dumps(noise[name]), flush=True)
     changes["ulp"] = {name: _ulp(name) for name in ("gt", "pred_medium")}
     print("ulp", json.dumps(changes["ulp"]), flush=True)
-    cost = _cost(args.cost_n, (0, 2, 4, 8))
+    cost = sd_hook_cost(args.cost_n, (0, 2, 4, 8))
     (args.out / "summary.json").write_text(json.dumps({"changes": changes, "noise": noise, "cost_ms": cost},
                                                       indent=2) + "\n")
     md = _markdown(changes, noise, cost, args)
