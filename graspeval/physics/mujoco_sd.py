@@ -23,7 +23,7 @@ from graspeval.physics.config import (
 from graspeval.geometry.decompose import ConvexPart
 from graspeval.physics.hand_parts import hand_convex_parts
 
-__all__ = ["build_mjcf", "compile_scene", "configure_model", "simulate_mujoco", "step_model"]
+__all__ = ["build_mjcf", "build_spec", "compile_scene", "configure_model", "simulate_mujoco", "step_model"]
 
 _TORSIONAL_FRICTION = 0.005  # MuJoCo defaults for the second and third friction coefficients
 _ROLLING_FRICTION = 0.0001
@@ -79,6 +79,64 @@ def build_mjcf(hand_parts: list[ConvexPart], object_parts: list[ConvexPart], obj
     ])
 
 
+_CONES = ("pyramidal", "elliptic")
+_SOLIMP_TAIL = (0.5, 2.0)  # MuJoCo's defaults of solimp's last two numbers (the MJCF gives the first three)
+
+
+def build_spec(hand_parts: list[ConvexPart], object_parts: list[ConvexPart], object_com: np.ndarray,
+               object_pose: np.ndarray, config: SimConfig = SimConfig()):
+    """The ``mujoco.MjSpec`` of the scene ``build_mjcf`` writes, built without text (arguments as ``build_mjcf``).
+
+    Compiles to the same model as ``build_mjcf``'s MJCF, field for field (tests/graspeval/test_mujoco_sd.py),
+    without formatting every vertex as text and parsing it back: about 5 ms of the cross-check per sample
+    (reports/benchmarks.md, "graspeval evaluate: where the time goes"). ``build_mjcf`` stays the readable form.
+    """
+    import mujoco
+
+    mj = config.mujoco
+    if mj.cone not in _CONES:
+        raise ValueError(f"mujoco cone: expected one of {_CONES}, got {mj.cone!r}")
+    rot = object_pose[:3, :3]
+    com_cam = rot @ object_com + object_pose[:3, 3]
+    hand_friction = config.hand_friction if mj.friction is None else mj.friction
+    object_friction = config.object_friction if mj.friction is None else mj.friction
+    spec = mujoco.MjSpec()
+    spec.compiler.usethread = False
+    spec.option.timestep = config.time_step / mj.substeps
+    spec.option.gravity = np.asarray(config.gravity_vector, dtype=np.float64)
+    spec.option.integrator = mujoco.mjtIntegrator.mjINT_EULER
+    spec.option.cone = {"pyramidal": mujoco.mjtCone.mjCONE_PYRAMIDAL, "elliptic": mujoco.mjtCone.mjCONE_ELLIPTIC}[mj.cone]
+    spec.option.impratio = mj.impratio
+    solimp = [*(float(x) for x in mj.solimp), *_SOLIMP_TAIL[len(mj.solimp) - 3:]]
+
+    def add(parent, name: str, verts: np.ndarray, friction: float) -> None:
+        mesh = spec.add_mesh()
+        mesh.name = name
+        mesh.uservert = np.asarray(verts, dtype=np.float64).reshape(-1)
+        geom = parent.add_geom()
+        geom.type = mujoco.mjtGeom.mjGEOM_MESH
+        geom.meshname = name
+        geom.friction = [friction, _TORSIONAL_FRICTION, _ROLLING_FRICTION]
+        geom.margin = mj.margin_m
+        geom.solref = [float(x) for x in mj.solref]
+        geom.solimp = solimp
+
+    for i, part in enumerate(hand_parts):
+        add(spec.worldbody, f"h{i}", part.vertices, hand_friction)
+    body_parts = object_body_parts(object_parts, object_com, rot)
+    body = spec.worldbody.add_body()
+    body.name = "object"
+    body.pos = com_cam
+    body.add_freejoint().name = "object"
+    body.explicitinertial = True
+    body.mass = config.object_mass
+    body.ipos = [0.0, 0.0, 0.0]
+    body.inertia = compound_inertia_diag(np.concatenate([v for v, _ in body_parts]), config.object_mass)
+    for i, (verts, _) in enumerate(body_parts):
+        add(body, f"o{i}", verts, object_friction)
+    return spec
+
+
 def configure_model(model, config: SimConfig = SimConfig()) -> None:
     """Set ``config``'s time step, gravity, friction and ``config.mujoco`` contact parameters on a compiled
     ``build_mjcf`` model, in place: the same model as compiling ``build_mjcf(..., config)``.
@@ -131,7 +189,7 @@ def compile_scene(hand_verts: np.ndarray, hand_faces: np.ndarray, object_parts: 
     if not hand:
         raise MeshRejectedError(ERR_MESH.format(engine="mujoco", what="hand has no solid convex part"))
     try:
-        return mujoco.MjModel.from_xml_string(build_mjcf(hand, object_parts, com, pose, config))
+        return build_spec(hand, object_parts, com, pose, config).compile()
     except ValueError as exc:
         raise MeshRejectedError(ERR_MESH.format(engine="mujoco", what=str(exc).strip())) from exc
 

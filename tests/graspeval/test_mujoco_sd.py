@@ -175,3 +175,43 @@ def test_object_body_parts_are_what_pybullet_reads_back():
         assert ["%f" % x for x in verts.ravel()] == ["%f" % x for x in raw.ravel()]
         np.testing.assert_array_equal(read_back_f(verts), verts)  # writing it again changes nothing
         np.testing.assert_array_equal(faces, part.faces)
+
+
+MODEL_FIELDS = ("opt.timestep", "opt.gravity", "opt.cone", "opt.impratio", "opt.integrator", "body_pos", "body_quat",
+                "body_mass", "body_inertia", "body_ipos", "body_iquat", "geom_friction", "geom_margin", "geom_solref",
+                "geom_solimp", "geom_pos", "geom_quat", "geom_size", "geom_rbound", "geom_aabb", "mesh_vert",
+                "mesh_vertadr", "mesh_graph", "mesh_pos", "mesh_quat", "jnt_type")
+
+
+def _field(model, name):
+    obj = model
+    for part in name.split("."):
+        obj = getattr(obj, part)
+    return np.asarray(obj)
+
+
+@pytest.mark.parametrize("friction", [None, 9.0])
+def test_spec_compiles_to_the_model_of_the_mjcf_text(friction):
+    """compile_scene builds the MjSpec directly; the model, and the simulation, are the MJCF text's, bit for bit."""
+    import mujoco
+
+    from graspeval.assets.hands import load_hand_model
+    from graspeval.assets.objects import ObjectLibrary
+    from graspeval.physics.hand_parts import hand_convex_parts
+    from graspeval.physics.mujoco_sd import build_spec, step_model
+
+    hand = load_hand_model("openhand-right")
+    library = ObjectLibrary()
+    parts, _, com = _rotated_two_part_object()
+    real = library.convex_parts("025_mug")
+    pose = _rotated_two_part_object()[1]
+    hulls = hand_convex_parts(hand.v_template + [0.0, 0.0, 0.4], hand.faces, labels=np.argmax(hand.weights, axis=1))
+    config = SimConfig(hand_geometry="convex", mujoco=MujocoConfig(friction=friction))
+    for object_parts in (parts, real):
+        text = mujoco.MjModel.from_xml_string(build_mjcf(hulls, object_parts, com, pose, config))
+        spec = build_spec(hulls, object_parts, com, pose, config).compile()
+        assert (spec.nmesh, spec.ngeom, spec.nbody) == (text.nmesh, text.ngeom, text.nbody)
+        for name in MODEL_FIELDS:
+            np.testing.assert_array_equal(_field(spec, name), _field(text, name), err_msg=name)
+        for a, b in zip(step_model(spec, config), step_model(text, config)):
+            np.testing.assert_array_equal(a, b)
