@@ -63,16 +63,29 @@ def _compare(a: dict, b: dict) -> dict:
                             "before_ci": [ca["ci"]["low"], ca["ci"]["high"]],
                             "after_ci": [cb["ci"]["low"], cb["ci"]["high"]]})
     checks_a = {(c["claim"], c["pair"], c["metric"]): c for c in a["checks"]}
-    flips = [{"claim": c["claim"], "metric": c["metric"], "before": checks_a[k]["ours"], "after": c["ours"]}
+    flips = [{"claim": c["claim"], "metric": c["metric"], "before": checks_a[k]["ours"], "after": c["ours"],
+              "robust": bool(c.get("robust", True) and checks_a[k].get("robust", True))}
              for c in b["checks"] if (k := (c["claim"], c["pair"], c["metric"])) in checks_a
              and c["holds"] != checks_a[k]["holds"]]
+    edge = sum(not c.get("robust", True) for c in b["checks"])
     shifts = {f"{rb['row']}.{key}": cb["value"] - rows_a[rb["row"]]["cells"][key]["value"]
               for rb in b["rows"] for key, cb in rb["cells"].items()
               if cb.get("value") is not None and rows_a[rb["row"]]["cells"].get(key, {}).get("value") is not None}
     return {"cells": total, "outside": out, "check_flips": flips, "n_checks": len(b["checks"]),
+            "robust_flips": sum(f["robust"] for f in flips), "edge_after": edge,
+            "edge_before": sum(not c.get("robust", True) for c in a["checks"]),
             "holds_before": sum(c["holds"] for c in a["checks"]), "holds_after": sum(c["holds"] for c in b["checks"]),
             "largest_sd_shift_cm": max((abs(v) for k, v in shifts.items() if k.endswith(".sd_cm")), default=None),
             "largest_mpjpe_shift_cm": max((abs(v) for k, v in shifts.items() if k.endswith(".mpjpe_cm")), default=None)}
+
+
+def _noise_note(cell: dict) -> str:
+    """", its sd_noise_cm 0.222 and 0.031 cm, largest per-sample range of its runs 59.3 and 5.1 cm" for SD cells."""
+    if not cell.get("sd_noise_cm") or None in cell["sd_noise_cm"] + cell["max_range_cm"]:
+        return ""
+    (na, nb), (ra, rb) = cell["sd_noise_cm"], cell["max_range_cm"]
+    return (f"; the row's simulation noise sd_noise_cm {na:.3f} and {nb:.3f} cm, the largest per-sample range of its "
+            f"K + 1 runs {ra:.1f} and {rb:.1f} cm")
 
 
 def main(argv=None) -> None:
@@ -118,12 +131,18 @@ def main(argv=None) -> None:
     subprocess.run(command, check=True)
     after = json.loads((dst / "table.json").read_text())
     result = _compare(before, after)
+    for cell in result["outside"]:  # an SD cell: how much simulation noise each table saw in that row
+        if cell["metric"] == "sd_cm":
+            docs = [json.loads((d / "evals" / cell["row"] / "metrics.json").read_text()) for d in (src, dst)]
+            cell["sd_noise_cm"] = [m.get("sd_noise_cm") for m in docs]
+            cell["max_range_cm"] = [(m.get("sd_jitter") or {}).get("max_range_cm") for m in docs]
     (dst / "noise_study.json").write_text(json.dumps(result, indent=1) + "\n")
     outside = "; ".join(f"{c['row']} {c['metric']} {c['before']:.3f} -> {c['after']:.3f} (intervals "
                         f"[{c['before_ci'][0]:.3f}, {c['before_ci'][1]:.3f}] and [{c['after_ci'][0]:.3f}, "
-                        f"{c['after_ci'][1]:.3f}])" for c in result["outside"]) or "none"
-    flips = "; ".join(f"{f['claim']} ({f['metric']}): {f['before']} -> {f['after']}" for f in result["check_flips"]) \
-        or "none"
+                        f"{c['after_ci'][1]:.3f}])" + _noise_note(c) for c in result["outside"]) or "none"
+    flips = "; ".join(f"{f['claim']} ({f['metric']}): {f['before']} -> {f['after']}"
+                      + ("" if f["robust"] else ", at the edge (†) in at least one table")
+                      for f in result["check_flips"]) or "none"
     md = (f"`{src}` (SD replicates K = {settings.get('sd_replicates', 0)}) against the same benchmark with Gaussian "
           f"noise of {args.sigma:g} m on every predicted hand vertex (seed {args.seed}; the ground-truth row as it "
           f"is), only the evaluations redone. Command: `.venv/bin/python scripts/table_noise_study.py --table "
@@ -132,7 +151,9 @@ def main(argv=None) -> None:
           f"- cells with an interval: {result['cells']}; a value outside the other table's 95 % interval: "
           f"{len(result['outside'])} ({outside})\n"
           f"- pattern checks that change their verdict: {len(result['check_flips'])} of {result['n_checks']} "
-          f"({flips}); holding before {result['holds_before']}, after {result['holds_after']}\n"
+          f"({flips}); holding before {result['holds_before']}, after {result['holds_after']}; verdicts within the "
+          f"simulation noise of their edge (†) before {result['edge_before']}, after {result['edge_after']}; changes "
+          f"of a verdict outside that noise in both tables: {result['robust_flips']}\n"
           f"- largest change of a row's mean SD: {result['largest_sd_shift_cm']:.3f} cm; of a row's MPJPE: "
           f"{result['largest_mpjpe_shift_cm']:.4f} cm\n")
     print(md)

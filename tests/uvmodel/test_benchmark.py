@@ -69,6 +69,34 @@ def test_pattern_checks_follow_the_paired_intervals():
     assert checks[("manocnn-rgb2uv", "sd_cm")]["paper"] == "-20 %"  # 3.28 vs 4.08 in PAPER.md
 
 
+def test_an_sd_verdict_within_its_simulation_noise_of_the_edge_is_not_robust():
+    """A replicated SD check whose deciding end lies within sqrt(2) x the pair's simulation noise of 0 is marked:
+    another machine may give the other verdict; beyond it, and for metrics without simulation noise, it is robust."""
+    from uvmodel.infer.benchmark_table import _edge, _edge_count
+
+    def ci(low, high, noise=None):
+        out = {"mean": (low + high) / 2, "low": low, "high": high, "rel": -0.1}
+        return out if noise is None else {**out, "sim_noise": noise}
+    keys = ("mpjpe_cm", "mpvpe_cm", "pd_mm", "siv_cm3", "sd_cm")
+    pairs = {p: {k: ci(-2.0, -1.0) for k in keys} for p in
+             ("rgb2uv-handonly", "rgb2uv-handobject", "manocnn-rgb2uv", "manofit-rgb2uv", "manocnn-handonly",
+              "manofit-handonly")}
+    pairs["manocnn-rgb2uv"]["sd_cm"] = ci(-0.6, 0.02, noise=0.25)    # n.s., 0.02 from the edge: may flip
+    pairs["manocnn-handonly"]["sd_cm"] = ci(-0.66, -0.08, noise=0.25)  # holds, 0.08 < 0.35: may flip
+    pairs["manofit-rgb2uv"]["sd_cm"] = ci(-0.9, -0.4, noise=0.25)    # holds, 0.40 > 0.35: stands
+    pairs["manofit-handonly"]["sd_cm"] = ci(-0.6, -0.01)             # no simulation noise recorded: robust
+    pairs["rgb2uv-handonly"]["mpjpe_cm"] = ci(-0.5, -0.001)          # not SD: robust however near
+    checks = {(c["pair"], c["metric"]): c for c in pattern_checks({"paired": pairs, "rows": []})}
+    assert checks[("manocnn-rgb2uv", "sd_cm")]["robust"] is False and not checks[("manocnn-rgb2uv", "sd_cm")]["holds"]
+    assert checks[("manocnn-handonly", "sd_cm")]["robust"] is False and checks[("manocnn-handonly", "sd_cm")]["holds"]
+    assert checks[("manofit-rgb2uv", "sd_cm")]["robust"] is True
+    assert checks[("manofit-handonly", "sd_cm")]["robust"] is True
+    assert checks[("rgb2uv-handonly", "mpjpe_cm")]["robust"] is True
+    assert _edge(checks[("manocnn-rgb2uv", "sd_cm")]) == " †" and _edge(checks[("manofit-rgb2uv", "sd_cm")]) == ""
+    judged = list(checks.values())
+    assert "2 verdicts (1 holding, 1 not) lie within the simulation noise" in _edge_count(judged)
+
+
 def test_every_note_a_check_can_name_is_in_the_notes_file(tmp_path):
     """The checks name their note; the words live beside the checkpoints (assets/models/table_notes.md)."""
     def ci(low, high):

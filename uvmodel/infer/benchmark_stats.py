@@ -88,6 +88,11 @@ def build_table(out: Path, names: Sequence[str], config, models: Mapping[str, Pa
             spec = METRIC_BY_KEY[key]
             cells[key] = {"value": run.metrics.get(key), "ci": _mean_ci(run.values(spec.sample_key), config.n_boot,
                                                                           config.seed)}
+        noise = run.metrics.get("sd_noise_cm")
+        if noise is not None and cells["sd_cm"]["ci"] is not None:
+            # replicated SD: the row's sampling interval widened in quadrature by its own simulation noise, so
+            # that a rerun on another machine (the same samples, another draw of that noise) falls inside it
+            cells["sd_cm"]["ci"] = {**with_sim_noise(cells["sd_cm"]["ci"], noise), "sim_noise": noise}
         cells["sd_engine_agreement"] = {"value": run.metrics.get("sd_engine_agreement"), "ci": None}
         rows.append({"row": name, "label": ROW_LABEL.get(name, name), "reference": name not in ROW_LABEL,
                      "n_samples": run.metrics.get("n_samples"), "n_failed": len(run.metrics.get("failed", [])),
@@ -148,6 +153,22 @@ def _paired(a, b, config) -> dict[str, Any]:
     return out
 
 
+def _robust(ci: Mapping[str, Any] | None, want: str) -> bool:
+    """Whether a verdict on ``ci`` would stand on another machine: False when its deciding end (``high`` for
+    "lower", ``low`` for "higher") lies within sqrt(2) x the pair's simulation-noise half-width of 0.
+
+    Another run of the same samples draws the simulation noise again: the difference of the two runs'
+    differences has a 95 % half-width of sqrt(2) x ``sim_noise`` (both draws independent), so a verdict whose
+    deciding end is nearer 0 than that may flip between machines. Without simulation noise (every metric but
+    replicated SD) a verdict is robust: the float-level change of MPJPE between machines is 0.002 cm
+    (reports/benchmarks.md, 'Table 1 under float-level perturbation').
+    """
+    if ci is None or not ci.get("sim_noise"):
+        return True
+    end = ci["high"] if want == "lower" else ci["low"]
+    return bool(abs(end) > np.sqrt(2.0) * ci["sim_noise"])
+
+
 def _direction(ci: Mapping[str, Any] | None) -> str:
     """"lower" / "higher" when the interval excludes 0, "n.s." when it does not."""
     if ci is None:
@@ -187,8 +208,8 @@ def pattern_checks(doc: Mapping[str, Any]) -> list[dict[str, Any]]:
         got = _direction(ci)
         holds = got == want
         checks.append({"claim": claim, "pair": pair, "metric": key, "expected": want, "observed": got,
-                       "holds": holds, "paper": _paper_rel(a, b, key), "ours": None if ci is None else _rel(ci, key),
-                       "reason": None if holds else note})
+                       "holds": holds, "robust": _robust(ci, want), "paper": _paper_rel(a, b, key),
+                       "ours": None if ci is None else _rel(ci, key), "reason": None if holds else note})
 
     for key in ("mpjpe_cm", "mpvpe_cm"):
         add("Hand Only improves pose accuracy (about 10 %)", "rgb2uv-handonly", key, "lower", "handonly_decode")
@@ -206,7 +227,7 @@ def pattern_checks(doc: Mapping[str, Any]) -> list[dict[str, Any]]:
                    "pair": "rgb2uv", "metric": "contact_iou", "expected": f"about {PAPER_CONTACT_IOU}",
                    "observed": None if iou is None else f"{iou:.3f}", "paper": f"{PAPER_CONTACT_IOU:.2f}",
                    "ours": None if iou is None else f"{iou:.3f}",
-                   "holds": iou is not None and iou >= PAPER_CONTACT_IOU - 0.1,
+                   "holds": iou is not None and iou >= PAPER_CONTACT_IOU - 0.1, "robust": True,
                    "reason": "rgb2uv_contact" if iou is None or iou < PAPER_CONTACT_IOU - 0.1 else None})
     return checks
 

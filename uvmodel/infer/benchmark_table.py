@@ -38,6 +38,24 @@ def _fmt_cell(cell: Mapping[str, Any], fmt: str) -> str:
     return f"{format(v, fmt)} [{format(ci['low'], fmt)}, {format(ci['high'], fmt)}]"
 
 
+EDGE = "†"  # a verdict within the simulation noise of its edge (benchmark_stats._robust)
+
+
+def _edge(check: Mapping[str, Any]) -> str:
+    return "" if check.get("robust", True) else f" {EDGE}"
+
+
+def _edge_count(judged: list[Mapping[str, Any]]) -> str:
+    """", of which 1 holding and 2 not within the simulation noise of their edge (†)", or nothing."""
+    edge = [c for c in judged if not c.get("robust", True)]
+    if not edge:
+        return ""
+    held = sum(c["holds"] for c in edge)
+    verdicts, lie = ("verdict", "lies") if len(edge) == 1 else ("verdicts", "lie")
+    return (f"; {len(edge)} {verdicts} ({held} holding, {len(edge) - held} not) {lie} within the simulation noise of "
+            f"their edge ({EDGE}) and may differ on another machine")
+
+
 def read_notes(path: Path = TABLE_NOTES) -> dict[str, str]:
     """The notes of a notes file: the first word of each ``##`` heading -> the lines below it joined by spaces."""
     notes: dict[str, list[str]] = {}
@@ -59,8 +77,10 @@ def _replicates_sentence(doc: Mapping[str, Any]) -> str:
     return (f" SD is each sample's mean over {k + 1} runs (`--sd-replicates {k}`: the scene translated by offsets of "
             f"at most {1000 * jitter['max_offset_m']:.1f} mm per axis, seed {jitter['seed']}), since a single run is "
             "chaotic at the last bit of its input (reports/benchmarks.md, 'SD chaos under float-level "
-            "perturbation'); the SD column's intervals are the sampling bootstrap of those means, and the SD pattern "
-            "checks' intervals also hold both rows' simulation noise (graspeval's sd_noise_cm).")
+            "perturbation'); the SD column's intervals are the sampling bootstrap of those means widened in quadrature "
+            "by the row's simulation noise (graspeval's sd_noise_cm), the SD pattern checks' intervals by both rows'. "
+            f"{EDGE} marks a check whose deciding end lies within sqrt(2) x that noise of 0: a rerun on another "
+            "machine may give the other verdict (uvmodel.infer.benchmark_stats._robust).")
 
 
 def write_table(out: Path, doc: dict[str, Any], notes_file: Path = TABLE_NOTES) -> None:
@@ -154,7 +174,7 @@ def _markdown(doc: Mapping[str, Any]) -> str:
                 continue
             verdict = "**yes**" if ck["holds"] else ("*n.s.*" if ck["observed"] == "n.s." else
                                                      "n/a" if ck["observed"] == "n/a" else "**no**")
-            cells.append(f"paper {ck['paper']}; ours {ck['ours'] or '—'}: {verdict}")
+            cells.append(f"paper {ck['paper']}; ours {ck['ours'] or '—'}: {verdict}{_edge(ck)}")
         if len(a) == 1:
             ck = next(iter(by_metric.values()))
             lines.append(f"| {claim} ({who}) | paper {ck['paper']}, ours {ck['ours'] or '—'}: "
@@ -164,8 +184,8 @@ def _markdown(doc: Mapping[str, Any]) -> str:
     lines += ["", "In short:", ""]
     for (claim, pair), by_metric in groups.items():
         judged = [c for c in by_metric.values() if c["observed"] != "n/a"]
-        yes = [_TITLE.get(c["metric"], c["metric"]) for c in judged if c["holds"]]
-        no = [_TITLE.get(c["metric"], c["metric"]) for c in judged if not c["holds"]]
+        yes = [_TITLE.get(c["metric"], c["metric"]) + _edge(c) for c in judged if c["holds"]]
+        no = [_TITLE.get(c["metric"], c["metric"]) + _edge(c) for c in judged if not c["holds"]]
         verdict = ("holds" if not no else "does not hold" if not yes else
                    f"holds on {', '.join(yes)}; not on {', '.join(no)}")
         lines.append(f"- {claim} ({_who(pair)}): {verdict if judged else 'not judged (no values)'}.")
@@ -184,8 +204,8 @@ def _markdown(doc: Mapping[str, Any]) -> str:
     judged = [c for c in doc["checks"] if c["observed"] != "n/a"]
     lines += [
         "", f"{sum(c['holds'] for c in judged)} of {len(judged)} checks hold"
-        + (f" ({len(doc['checks']) - len(judged)} not judged: no value)." if len(judged) < len(doc["checks"]) else ".")
-        , "",
+        + (f" ({len(doc['checks']) - len(judged)} not judged: no value)" if len(judged) < len(doc["checks"]) else "")
+        + _edge_count(judged) + ".", "",
         "## Files", "",
         "`table.json` (every value, interval and check), `table.csv`, `table.png`; the rows' graspeval reports "
         "under `evals/<row>/report.html` and the comparison against RGB2UV under `compare/compare.html` (in the "
