@@ -1,6 +1,6 @@
 """Where the time of `graspeval evaluate` goes: CPU per demo sample of each part, and whole runs of N samples.
 
-Usage: python scripts/evaluate_cost.py --out DIR [--n 5000] [--workers 2] [--write]
+Usage: python scripts/evaluate_cost.py --out DIR [--n 5000] [--workers 2] [--write | --parts-only]
 
 Measures, one process, warm (objects loaded, one warm-up call), on assets/demo's pred_medium against its ground
 truth: the SD hook part by part (pybullet protocol, pybullet on the convex hand, MuJoCo: hulls, MJCF text,
@@ -45,7 +45,7 @@ def sd_parts() -> dict[str, float]:
     from graspeval.io.schema import read_hand_set
     from graspeval.physics.config import object_com_model
     from graspeval.physics.hand_parts import hand_convex_parts
-    from graspeval.physics.mujoco_sd import build_mjcf, simulate_mujoco, step_model
+    from graspeval.physics.mujoco_sd import build_mjcf, build_spec, simulate_mujoco, step_model
     from graspeval.physics.pybullet_sd import PybulletSession
     from graspeval.physics.simulator import make_simulator
 
@@ -88,6 +88,12 @@ def sd_parts() -> dict[str, float]:
     out["  MuJoCo compile"] = _cpu_ms(lambda i: mujoco.MjModel.from_xml_string(xml[i]), n)
     compiled = [mujoco.MjModel.from_xml_string(x) for x in xml]
     out["  MuJoCo steps"] = _cpu_ms(lambda i: step_model(compiled[i], convex), n)
+
+    def spec(i):
+        oid = models[i].object_id
+        return build_spec(hulls[i], parts[oid], object_com_model(parts[oid], com[oid]), poses[i], convex).compile()
+
+    out["  MjSpec built and compiled (compile_scene: instead of MJCF text + compile)"] = _cpu_ms(spec, n)
     return out
 
 
@@ -132,10 +138,14 @@ def main(argv=None) -> None:
     parser.add_argument("--n", type=int, default=5000)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--write", action="store_true")
+    parser.add_argument("--parts-only", action="store_true", help="print the CPU per SD part and stop (no whole runs)")
     args = parser.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     load_before = os.getloadavg()[0]
     parts = sd_parts()
+    if args.parts_only:
+        print("".join(f"| {k} | {v:.1f} |\n" for k, v in parts.items()))
+        return
     job = job_cpu_ms()
     _tile(args.n, args.out)
     exe = str(Path(sys.executable).parent / "graspeval")
