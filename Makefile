@@ -36,7 +36,7 @@ demo: $(STAMP)
 	  "comparison $(TABLE_OUT)/compare/compare.html; gallery reports/assets/index.html"
 
 test: $(STAMP)
-	$(PY) -m pytest -q -n $(PYTEST_WORKERS) tests
+	$(PY) -m pytest -q -n $(PYTEST_WORKERS) --durations=15 tests
 
 bench: $(STAMP)
 	$(PY) -m pytest -q -p no:xdist tests/benchmarks -o python_files='bm_*.py' -s
