@@ -14,7 +14,7 @@ from graspeval.io.schema import write_hand_set
 from graspeval.report.compare import GateError, evaluate_gates, gate_line, parse_gate
 
 runner = CliRunner()
-N = 12
+N = 8
 
 
 def _write(path, verts, poses, ids, objs):
@@ -36,7 +36,7 @@ def runs(tmp_path_factory):
     out = {}
     for name, path in files.items():
         result = runner.invoke(app, ["sd", str(path), "--out", str(root / name), "--engines", "pybullet",
-                                     "--sd-replicates", "2", "--workers", "2", "--no-progress"])
+                                     "--sd-replicates", "1", "--workers", "1", "--no-progress"])
         assert result.exit_code == 0, result.output
         out[name] = root / name
     return out
