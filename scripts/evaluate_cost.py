@@ -1,6 +1,6 @@
 """Where the time of `graspeval evaluate` goes: CPU per demo sample of each part, and whole runs of N samples.
 
-Usage: python scripts/evaluate_cost.py --out DIR [--n 5000] [--workers 2] [--write | --parts-only]
+Usage: python scripts/evaluate_cost.py --out DIR [--n 5000] [--workers 2] [--write | --parts-only | --replicates K]
 
 Measures, one process, warm (objects loaded, one warm-up call), on assets/demo's pred_medium against its ground
 truth: the SD hook part by part (pybullet protocol, pybullet on the convex hand, MuJoCo: hulls, MJCF text,
@@ -132,6 +132,37 @@ def _run(cmd: list[str]) -> tuple[float, float]:
     return time.perf_counter() - start, (after.ru_utime + after.ru_stime) - (before.ru_utime + before.ru_stime)
 
 
+REPLICATE_SECTION = "graspeval evaluate: the cost of replicated SD"
+
+
+def replicate_runs(args, load_before: float) -> None:
+    """Whole `graspeval evaluate` runs of the tiled demo with single and replicated SD: wall, CPU, per sample."""
+    _tile(args.n, args.out)
+    exe = str(Path(sys.executable).parent / "graspeval")
+    runs = {}
+    for k in (0, args.replicates):
+        run_dir = args.out / f"k{k}"
+        shutil.rmtree(run_dir, ignore_errors=True)
+        runs[k] = _run([exe, "evaluate", str(args.out / "pred_medium.npz"), "--gt", str(args.out / "gt.npz"),
+                        "--workers", str(args.workers), "--no-progress", "--sd-replicates", str(k),
+                        "--out", str(run_dir)])
+    cores = os.cpu_count() or 1
+    md = (f"The demo split tiled to {args.n:,} samples, `graspeval evaluate PRED --gt GT --workers {args.workers} "
+          "--sd-replicates K` (both engines, every metric, the report). Command: `.venv/bin/python "
+          f"scripts/evaluate_cost.py --out DIR --n {args.n} --workers {args.workers} --replicates {args.replicates} "
+          "--write`.\n\n| K | wall | CPU | CPU per sample | 5,000 samples at this CPU per sample on "
+          f"{cores} cores (estimate) |\n|---|---|---|---|---|\n"
+          + "".join(f"| {k} | {w / 60:.1f} min ({w:.0f} s) | {c:.0f} s | {1000 * c / args.n:.0f} ms | "
+                    f"{5000 * c / args.n / cores / 60:.0f} min |\n" for k, (w, c) in runs.items())
+          + f"\nLoad average (1 min) {load_before:.1f} before and {os.getloadavg()[0]:.1f} after: wall times are "
+          "only meaningful when both are below the number of cores; the estimate assumes every core busy.\n")
+    print(md)
+    if args.write:
+        from graspeval.report.benchmark_section import machine_description, write_section
+
+        write_section(REPLICATE_SECTION, f"Machine: {machine_description()}.\n\n{md}")
+
+
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, required=True)
@@ -139,9 +170,14 @@ def main(argv=None) -> None:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--write", action="store_true")
     parser.add_argument("--parts-only", action="store_true", help="print the CPU per SD part and stop (no whole runs)")
+    parser.add_argument("--replicates", type=int, default=None, metavar="K",
+                        help="instead: whole runs of --n samples with --sd-replicates 0 and K (both engines), "
+                             "written as the section 'graspeval evaluate: the cost of replicated SD'")
     args = parser.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     load_before = os.getloadavg()[0]
+    if args.replicates is not None:
+        return replicate_runs(args, load_before)
     parts = sd_parts()
     if args.parts_only:
         print("".join(f"| {k} | {v:.1f} |\n" for k, v in parts.items()))
