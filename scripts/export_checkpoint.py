@@ -18,9 +18,10 @@ from uvmodel.checkpoint import load_checkpoint, save_checkpoint
 def main(src: str, dst: str) -> None:
     ckpt = load_checkpoint(src)
     state = {k: v.half() if v.is_floating_point() else v for k, v in ckpt["model"].items()}
+    extra = {k: ckpt[k] for k in ("contact_threshold",) if k in ckpt}  # chosen on the validation split
     path = save_checkpoint(dst, kind=ckpt["kind"], config=ckpt["config"], model=state,
                            epoch=ckpt.get("epoch", 0), best_score=ckpt.get("best_score", float("nan")),
-                           source_sha256=sha256_file(src))
+                           source_sha256=sha256_file(src), **extra)
     print(f"{path}: {Path(path).stat().st_size / 1e6:.2f} MB, sha256 {sha256_file(path)}")
 
 

@@ -73,11 +73,15 @@ def load_checkpoint(path: str | Path, kind: str | None = None) -> dict:
     return data
 
 
-def model_from_checkpoint(ckpt: dict, path, config_cls, model_cls, what: str):
+def model_from_checkpoint(ckpt: dict, path, config_cls, model_cls, what: str, record_defaults: dict | None = None):
     """The network of a loaded checkpoint: ``config_cls(**ckpt["config"]["task"]["net"])`` (JSON lists back to
-    tuples), its weights loaded as float32 (float16 files included). Raises CheckpointError naming ``what``."""
+    tuples), its weights loaded as float32 (float16 files included). Raises CheckpointError naming ``what``.
+
+    record_defaults: values of options the stored config lacks (options added after the file was written,
+    with the value the file was made with), e.g. ``uvmodel.nets.rgb2uv.RECORD_DEFAULTS``."""
     try:
-        net = {k: tuple(v) if isinstance(v, list) else v for k, v in ckpt["config"]["task"]["net"].items()}
+        net = {**(record_defaults or {}), **ckpt["config"]["task"]["net"]}
+        net = {k: tuple(v) if isinstance(v, list) else v for k, v in net.items()}
         model = model_cls(config_cls(**net))
         model.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in ckpt["model"].items()})
     except (KeyError, TypeError, ValueError, RuntimeError) as exc:

@@ -54,10 +54,17 @@ def train_rgb2uv(
     backbone_weights: Optional[Path] = _LOOP_OPTIONS["backbone_weights"], resume: bool = _LOOP_OPTIONS["resume"],
     init: Optional[Path] = typer.Option(None, "--init", help="Start from this RGB2UV checkpoint's weights "
                                         "(fine-tuning; a fresh optimiser and schedule)."),
-    contact_loss: Optional[str] = typer.Option(None, "--contact-loss",
-                                               help="l1 (the paper's, the presets') or bce (weighted, ours)."),
+    contact_loss: Optional[str] = typer.Option(None, "--contact-loss", help="l1 (the paper's, the paper "
+                                               "preset's), bce (positive-weighted), dice or bce+dice (ours)."),
     contact_pos_weight: Optional[float] = typer.Option(None, "--contact-pos-weight",
-                                                       help="bce: weight of the contact texels."),
+                                                       help="bce, bce+dice: weight of the contact texels."),
+    decoders: Optional[str] = typer.Option(None, "--decoders", help="separate (the paper's three decoders) or "
+                                           "shared (one trunk, three heads); default: the preset's."),
+    contact_target: Optional[str] = typer.Option(None, "--contact-target", help="paper (M_con: triangles with "
+                                                 "three contact vertices) or interpolated (the vertex labels "
+                                                 "interpolated over the atlas)."),
+    texture_geometry: Optional[str] = typer.Option(None, "--texture-geometry", help="attached (L_texture's "
+                                                   "gradient reaches P) or detached (it trains only the texture)."),
     dataset: str = typer.Option("synth", "--dataset", help="synth (--data is a `uvmodel synth` folder), or "
                                 "freihand, ho3d, dexycb (--data is the dataset's root, see the README)."),
     split: Optional[str] = typer.Option(None, "--split", help="Real datasets: training split (default training, "
@@ -95,7 +102,9 @@ def train_rgb2uv(
         summary = run_train_rgb2uv(data, val, out, preset, epochs=epochs, batch_size=batch_size, lr=lr, device=device,
                                    seed=seed, workers=workers, root=root, backbone_weights=backbone_weights,
                                    log=lambda m: err.print(m, highlight=False), init=init,
-                                   contact_loss=contact_loss, contact_pos_weight=contact_pos_weight, dataset=dataset,
+                                   contact_loss=contact_loss, contact_pos_weight=contact_pos_weight,
+                                   decoders=decoders, texture_geometry=texture_geometry,
+                                   contact_target=contact_target, dataset=dataset,
                                    split=split, val_split=val_split, mano_dir=mano_dir, objects=objects)
     except (CheckpointError, ValueError) as exc:
         fail(str(exc))

@@ -61,6 +61,23 @@ def test_contact_bce_weights_the_contact_texels_and_ignores_texels_off_the_atlas
         losses.contact_bce_loss(logits, target, M, pos_weight=0.0)
 
 
+def test_contact_dice_is_one_minus_the_soft_overlap_per_sample():
+    logits = torch.tensor([[[[40.0, 40.0], [-40.0, 0.0]]]], dtype=torch.float64)
+    target = torch.tensor([[[[1.0, 0.0], [0.0, 1.0]]]], dtype=torch.float64)
+    M = torch.tensor([[[[1.0, 1.0], [1.0, 0.0]]]], dtype=torch.float64)  # the last texel is off the atlas
+    # on the atlas: p = (1, 1, 0), target (1, 0, 0): 1 - (2 * 1 + 1) / (2 + 1 + 1)
+    assert losses.contact_dice_loss(logits, target, M).item() == pytest.approx(1 - 3 / 4, abs=1e-12)
+    # a perfect mask of rare contact is near 0; "no contact anywhere" near 1 (the L1's optimum is not Dice's)
+    rare = torch.zeros(1, 1, 16, 16, dtype=torch.float64)
+    rare[..., 3, 3:6] = 1.0
+    full = torch.ones_like(rare)
+    assert losses.contact_dice_loss(torch.where(rare > 0, 30.0, -30.0), rare, full).item() < 1e-6
+    assert losses.contact_dice_loss(torch.full_like(rare, -30.0), rare, full).item() == pytest.approx(0.75, abs=1e-6)
+    assert losses.contact_loss(torch.full_like(rare, -30.0), rare, full) < losses.contact_loss(torch.zeros_like(rare), rare, full)
+    with pytest.raises(ValueError, match="smooth"):
+        losses.contact_dice_loss(logits, target, M, smooth=0.0)
+
+
 def test_vertex_and_root_losses_in_metres():
     V = torch.rand(2, 10, 3, dtype=torch.float64)
     assert losses.vertex_loss(V, V).item() == 0.0
@@ -80,13 +97,15 @@ def test_texture_loss_zero_when_the_render_equals_the_masked_image():
     assert pixel.item() > 0.05 and shifted.item() == pytest.approx(pixel.item())
 
 
-@pytest.mark.parametrize("name", ["uv", "grad", "contact", "texture"])
+@pytest.mark.parametrize("name", ["uv", "grad", "contact", "bce", "dice", "texture"])
 def test_gradcheck_float64(name):
     P, M = _maps(B=1, R=5, seed=3)
     target = torch.rand_like(P)
     fn = {"uv": lambda x: losses.uv_loss(x, target, M),
           "grad": lambda x: losses.gradient_loss(x, target, M),
           "contact": lambda x: losses.contact_loss(x[:, :1], target[:, :1], M),
+          "bce": lambda x: losses.contact_bce_loss(x[:, :1], (target[:, :1] > 0.5).double(), M, 3.0),
+          "dice": lambda x: losses.contact_dice_loss(x[:, :1], (target[:, :1] > 0.5).double(), M),
           "texture": lambda x: losses.texture_loss(x.clamp(0.01, 0.99), target, M, ssim_weight=1.0)[0]}[name]
     x = (P * 0.8 + 0.1).requires_grad_(True)  # away from |.| kinks at 0 (random inputs, not equal to target)
     assert torch.autograd.gradcheck(fn, (x,), eps=1e-6, atol=1e-5)

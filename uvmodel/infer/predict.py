@@ -16,7 +16,7 @@ from graspeval.files import sha256_file
 from graspeval.io.schema import write_hand_set
 from uvmodel.checkpoint import load_checkpoint, model_from_checkpoint
 from uvmodel.infer.predict_manocnn import run_predict_manocnn
-from uvmodel.nets.rgb2uv import RGB2UV, RGB2UVConfig
+from uvmodel.nets.rgb2uv import RECORD_DEFAULTS, RGB2UV, RGB2UVConfig
 from uvmodel.uv import DataConfig, HandObjectDataset, SynthReader
 from uvmodel.uv.augment import crop_view, warp_image
 from uvmodel.uv.augment import hand_box as box_of
@@ -49,9 +49,12 @@ class Prediction:
 
 def load_rgb2uv(path: str | Path, device: str = "cpu"):
     """(model in eval mode, its checkpoint dict) from an RGB2UV checkpoint (weights only; float16 weights
-    are read back as float32)."""
+    are read back as float32). A config without ``decoders`` is the shared trunk (``RECORD_DEFAULTS``); the
+    contact decision threshold is the checkpoint's ``contact_threshold`` (chosen on the validation split by
+    the training loop), 0.5 when the file has none."""
     ckpt = load_checkpoint(path, "rgb2uv")
-    model = model_from_checkpoint(ckpt, path, RGB2UVConfig, RGB2UV, "RGB2UV")
+    model = model_from_checkpoint(ckpt, path, RGB2UVConfig, RGB2UV, "RGB2UV", RECORD_DEFAULTS)
+    model.contact_threshold = float(ckpt.get("contact_threshold", 0.5))
     return model.to(device).eval(), ckpt
 
 

@@ -12,10 +12,15 @@ import torch.nn.functional as nnf
 from uvmodel.checkpoint import load_weights_only
 from uvmodel.checks import check_shape
 
-__all__ = ["BACKBONES", "ROOT_MODES", "RGB2UV", "RGB2UVConfig", "RGB2UVOutput", "load_backbone_weights"]
+__all__ = ["BACKBONES", "DECODER_MODES", "RECORD_DEFAULTS", "ROOT_MODES", "RGB2UV", "RGB2UVConfig", "RGB2UVOutput",
+           "load_backbone_weights"]
 
 BACKBONES = ("resnet18", "resnet34", "resnet50")
 ROOT_MODES = ("object", "gt")  # where T^-1 takes the wrist depth from (see RGB2UVConfig.root)
+DECODER_MODES = ("separate", "shared")  # see RGB2UVConfig.decoders
+# Options added after checkpoints were committed, with the value those checkpoints were made with: a stored
+# config without the key means that value (assets/models/rgb2uv_cpu.pt has one shared decoder trunk).
+RECORD_DEFAULTS = {"decoders": "shared"}
 _STAGE_CHANNELS = {"resnet18": (64, 64, 128, 256, 512), "resnet34": (64, 64, 128, 256, 512),
                    "resnet50": (64, 256, 512, 1024, 2048)}
 # Image normalisation of torchvision's ResNets (ImageNet statistics), so a user's pretrained weights fit.
@@ -27,14 +32,22 @@ class RGB2UVConfig:
     """Options of the network.
 
     backbone: one of ``BACKBONES`` (the paper: resnet50).
-    image_size: side in pixels of the square input crop (the paper: 256).
-    uv_resolution: R, texels per side of the output maps (the paper: 256). R must be
+    image_size: side in pixels of the square input crop (ours: the paper gives no input size).
+    uv_resolution: R, texels per side of the output maps (ours: the paper gives no UV resolution). R must be
         image_size / 32 times a power of two, at least image_size / 16.
     decoder_channels: output channels of the decoder stages, from the bottleneck outwards (one per
-        stage; the decoder has log2(32 R / image_size) stages, extra entries are ignored).
-    root: "object" (the paper's setting: the wrist depth is the given object centre's depth plus a
-        regressed offset) or "gt" (the ground-truth wrist depth, as many published evaluations assume).
-        Both train the root head; the mode decides which depth ``predict`` uses, and is recorded.
+        stage; the decoder has log2(32 R / image_size) stages, extra entries are ignored); with
+        ``decoders="separate"`` each of the three decoders has these widths.
+    decoders: "separate" (the paper's "three decoders": one U-Net decoder per output, P, M_con and texture,
+        each with the encoder's skips, its own texel embedding and head, so a loss on one output does not
+        reach the other two decoders) or "shared" (ours, the first cpu checkpoint's: one decoder trunk with
+        three small heads).
+    root: "object" (ours: the wrist depth is the given object centre's depth plus a regressed offset) or
+        "gt" (the ground-truth wrist depth, as many published evaluations assume). Both train the root head;
+        the mode decides which depth ``predict`` uses, and is recorded. A departure from the paper, whose
+        RGB2UV "does not take any object information": T^-1 needs an absolute wrist depth that the paper does
+        not say how it gets, and in our setting the object's 6D pose is given, so only the root head is told
+        where the object centre is; the maps' decoders see the image alone.
     root_scale_m: metres per unit of the root head's raw output.
     texel_channels: channels of a learned per-texel embedding (R x R) given to the heads, 0 for none.
 
@@ -52,8 +65,11 @@ class RGB2UVConfig:
     root: str = "object"
     root_scale_m: float = 0.1
     texel_channels: int = 8
+    decoders: str = "separate"
 
     def __post_init__(self) -> None:
+        if self.decoders not in DECODER_MODES:
+            raise ValueError(f"decoders: expected one of {DECODER_MODES}, got {self.decoders!r}")
         if self.backbone not in BACKBONES:
             raise ValueError(f"backbone: expected one of {BACKBONES}, got {self.backbone!r}")
         if self.root not in ROOT_MODES:
@@ -167,24 +183,62 @@ def _head(c_in: int, c_out: int) -> nn.Sequential:
     return nn.Sequential(nn.Conv2d(c_in, c_in, 3, padding=1), nn.ReLU(inplace=True), nn.Conv2d(c_in, c_out, 1))
 
 
+class _Branch(nn.Module):
+    """One of the paper's three decoders: a U-Net decoder over the encoder's stages, a learned texel embedding
+    and an output head of ``c_out`` channels."""
+
+    def __init__(self, config: RGB2UVConfig, enc_channels: tuple[int, ...], c_out: int) -> None:
+        super().__init__()
+        self.decoder = _Decoder(enc_channels, config.decoder_channels, config.n_stages, config.image_size)
+        R, e = config.uv_resolution, config.texel_channels
+        self.texel_embedding = nn.Parameter(torch.zeros(1, e, R, R)) if e else None
+        self.head = _head(self.decoder.out_channels + e, c_out)
+
+    def forward(self, feats: list[torch.Tensor]) -> torch.Tensor:
+        return self.head(_with_embedding(self.decoder(feats), self.texel_embedding))
+
+
+def _with_embedding(x: torch.Tensor, embedding: torch.Tensor | None) -> torch.Tensor:
+    return x if embedding is None else torch.cat([x, embedding.expand(x.shape[0], -1, -1, -1)], dim=1)
+
+
 class RGB2UV(nn.Module):
-    """The paper's RGB2UV: ResNet encoder, a U-Net decoder with three heads (P, M_con, texture) and a
-    wrist-depth head on the bottleneck.
+    """The paper's RGB2UV: a ResNet encoder and, by default, three U-Net decoders with the encoder's skips,
+    one per output (P, M_con, texture); a wrist-depth head on the bottleneck (ours, see ``RGB2UVConfig.root``).
+
+    Layout (``decoders="separate"``; B crops of S pixels, R = uv_resolution)::
+
+        image (B, 3, S, S) -> encoder: ResNet stages s1..s5 (strides 2 .. 32)
+          s5 + skips s4..s1 -> uv_branch      (decoder, texel embedding, head) -> P_hat   (B, 3, R, R)
+          s5 + skips s4..s1 -> contact_branch (decoder, texel embedding, head) -> logits  (B, 1, R, R)
+          s5 + skips s4..s1 -> texture_branch (decoder, texel embedding, head) -> sigmoid (B, 3, R, R)
+          mean(s5) + object hint -> root_head -> wrist depth offset (B,)
+
+    ``decoders="shared"``: one ``decoder`` and ``texel_embedding`` feed ``uv_head``, ``contact_head`` and
+    ``texture_head`` (the state-dict names of the first cpu checkpoint).
 
     Args:
         config: the ``RGB2UVConfig``.
+
+    Attribute ``contact_threshold``: the probability at or above which a vertex read from the contact mask is
+    in contact (0.5; a checkpoint's own, chosen on its validation split, when loaded with
+    ``uvmodel.infer.predict.load_rgb2uv``).
     """
 
     def __init__(self, config: RGB2UVConfig = RGB2UVConfig()) -> None:
         super().__init__()
         self.config = config
+        self.contact_threshold = 0.5
         self.encoder = _Encoder(config.backbone)
         enc = self.encoder.channels
-        self.decoder = _Decoder(enc, config.decoder_channels, config.n_stages, config.image_size)
-        R, e = config.uv_resolution, config.texel_channels
-        self.texel_embedding = nn.Parameter(torch.zeros(1, e, R, R)) if e else None
-        c = self.decoder.out_channels + e
-        self.uv_head, self.contact_head, self.texture_head = _head(c, 3), _head(c, 1), _head(c, 3)
+        if config.decoders == "separate":
+            self.uv_branch, self.contact_branch, self.texture_branch = (_Branch(config, enc, c) for c in (3, 1, 3))
+        else:
+            self.decoder = _Decoder(enc, config.decoder_channels, config.n_stages, config.image_size)
+            R, e = config.uv_resolution, config.texel_channels
+            self.texel_embedding = nn.Parameter(torch.zeros(1, e, R, R)) if e else None
+            c = self.decoder.out_channels + e
+            self.uv_head, self.contact_head, self.texture_head = _head(c, 3), _head(c, 1), _head(c, 3)
         # wrist depth offset from the pooled bottleneck and where the object centre is in the crop
         self.root_head = nn.Sequential(nn.Linear(enc[4] + 3, 256), nn.ReLU(inplace=True), nn.Linear(256, 1))
         self.register_buffer("mean", torch.tensor(_MEAN).view(1, 3, 1, 1), persistent=False)
@@ -208,11 +262,12 @@ class RGB2UV(nn.Module):
         pooled = feats[4].mean(dim=(2, 3))
         hint = torch.cat([object_uvd[:, :2], object_uvd[:, 2:] - 0.5], dim=1)  # depths of about 0.3-0.7 m
         root = self.root_head(torch.cat([pooled, hint], dim=1))[:, 0] * self.config.root_scale_m
-        x = self.decoder(feats)
-        if self.texel_embedding is not None:
-            x = torch.cat([x, self.texel_embedding.expand(x.shape[0], -1, -1, -1)], dim=1)
-        return RGB2UVOutput(uv=self.uv_head(x), contact_logits=self.contact_head(x),
-                            texture=torch.sigmoid(self.texture_head(x)), root_offset=root)
+        if self.config.decoders == "separate":
+            uv, contact, texture = self.uv_branch(feats), self.contact_branch(feats), self.texture_branch(feats)
+        else:
+            x = _with_embedding(self.decoder(feats), self.texel_embedding)
+            uv, contact, texture = self.uv_head(x), self.contact_head(x), self.texture_head(x)
+        return RGB2UVOutput(uv=uv, contact_logits=contact, texture=torch.sigmoid(texture), root_offset=root)
 
 
 def load_backbone_weights(model: RGB2UV, path) -> list[str]:

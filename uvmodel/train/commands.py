@@ -57,17 +57,20 @@ def run_train_rgb2uv(data: Path, val: Path | None, out: Path, preset: str, *, ep
                      backbone_weights: Path | None = None, progress: bool = True, log=print,
                      stop_after_steps: int | None = None, init: Path | None = None,
                      contact_loss: str | None = None, contact_pos_weight: float | None = None,
-                     dataset: str = "synth", split: str | None = None,
+                     decoders: str | None = None, texture_geometry: str | None = None,
+                     contact_target: str | None = None, dataset: str = "synth", split: str | None = None,
                      val_split: str | None = None, mano_dir: Path | None = None, objects: Path | None = None):
     """Train RGB2UV with a preset (``uvmodel.train.presets``) into ``out``; resumes from out/last.pt.
 
     ``dataset`` "synth": ``data`` / ``val`` are ``uvmodel synth`` folders; "freihand", "ho3d", "dexycb":
     ``data`` is the dataset's root, read with ``split`` / ``val_split`` (``uvmodel.data.real``), MANO's
     topology with the atlas generated from ``mano_dir``, object models from ``objects``. ``init``: a checkpoint
-    the weights start from; ``contact_loss`` / ``contact_pos_weight``: the contact term's form.
+    the weights start from; ``contact_loss`` / ``contact_pos_weight``: the contact term's form; ``decoders``,
+    ``texture_geometry``, ``contact_target``: override the preset's (``rgb2uv_preset``).
     """
     p = rgb2uv_preset(preset, epochs=epochs, batch_size=batch_size, lr=lr, device=device, seed=seed,
-                      workers=workers, root=root, contact_loss=contact_loss, contact_pos_weight=contact_pos_weight)
+                      workers=workers, root=root, contact_loss=contact_loss, contact_pos_weight=contact_pos_weight,
+                      decoders=decoders, texture_geometry=texture_geometry, contact_target=contact_target)
     if dataset == "synth":
         task = RGB2UVTask(p.net, p.weights, preset=p.name, backbone_weights=backbone_weights, init=init)
         train_set, val_set = rgb2uv_datasets(p.net, p.augment, data, val, seed, task.mapper)

@@ -73,6 +73,9 @@ class Task(Protocol):
         """Validation metrics; the key ``score`` (lower is better) picks best.pt."""
         ...
 
+    # Optional: ``checkpoint_extra(metrics) -> dict`` of numbers a checkpoint keeps from the validation pass
+    # that preceded it (RGB2UV: the contact decision threshold chosen on the validation split).
+
 
 @dataclass(frozen=True)
 class RunSummary:
@@ -221,10 +224,13 @@ def train(task: Task, train_set, val_set, config: TrainConfig, run_dir: str | Pa
         run_dir.mkdir(parents=True, exist_ok=True)
         (run_dir / "config.json").write_text(json.dumps(record, indent=1, sort_keys=True) + "\n")
 
+    kept = {k: ckpt[k] for k in ckpt if k in _EXTRA_KEYS} if resumed else {}  # the last validation's extras
+
     def checkpoint(epoch: int, step: int) -> None:
         if rank == 0:
             save_checkpoint(last, kind=task.kind, config=record, model=model.state_dict(),
-                            optimizer=optimizer.state_dict(), epoch=epoch, step_in_epoch=step, best_score=best)
+                            optimizer=optimizer.state_dict(), epoch=epoch, step_in_epoch=step, best_score=best,
+                            **kept)
 
     t0, steps_run, epochs_run = time.perf_counter(), 0, 0
     for epoch in range(start_epoch, config.epochs):
@@ -266,16 +272,28 @@ def train(task: Task, train_set, val_set, config: TrainConfig, run_dir: str | Pa
             history.append(row, upto_epoch=epoch)
             improved = metrics["score"] < best
             best = min(best, metrics["score"])
+            kept = _checkpoint_extra(task, metrics)
             checkpoint(epoch + 1, 0)
             if improved:
                 save_checkpoint(run_dir / "best.pt", kind=task.kind, config=record, model=model.state_dict(),
-                                epoch=epoch + 1, best_score=best)
+                                epoch=epoch + 1, best_score=best, **kept)
             log(f"epoch {epoch + 1}: train loss {row['train_loss']:.4f}, "
                 + ", ".join(f"{k} {v:.4g}" for k, v in metrics.items()))
         if world > 1:
             torch.distributed.barrier()
         epochs_run += 1
     return RunSummary(str(run_dir), epochs_run, steps_run, resumed, best, time.perf_counter() - t0)
+
+
+def _checkpoint_extra(task, metrics: dict) -> dict:
+    extra = task.checkpoint_extra(metrics) if hasattr(task, "checkpoint_extra") else {}
+    unknown = set(extra) - set(_EXTRA_KEYS)
+    if unknown:
+        raise ValueError(f"checkpoint_extra: expected keys among {_EXTRA_KEYS}, got {sorted(unknown)}")
+    return extra
+
+
+_EXTRA_KEYS = ("contact_threshold",)  # what a task may add to its checkpoints (kept across a resume)
 
 
 def _progress(total: int, done: int, desc: str, enabled: bool):

@@ -7,7 +7,7 @@ import torch
 
 from uvmodel.checks import check_shape
 
-__all__ = ["contact_bce_loss", "contact_loss", "gradient_loss", "kl_loss", "masked_l1", "penetration_loss", "root_loss", "ssim_loss",
+__all__ = ["contact_bce_loss", "contact_dice_loss", "contact_loss", "gradient_loss", "kl_loss", "masked_l1", "penetration_loss", "root_loss", "ssim_loss",
            "texture_loss", "uv_loss", "vertex_loss"]
 
 
@@ -85,6 +85,28 @@ def contact_bce_loss(contact_logits: torch.Tensor, M_con: torch.Tensor, M: torch
                                                         device=contact_logits.device), reduction="none")
     Mb = M.expand_as(per_texel)
     return (per_texel * Mb).sum() / Mb.sum().clamp_min(1.0)
+
+
+def contact_dice_loss(contact_logits: torch.Tensor, M_con: torch.Tensor, M: torch.Tensor,
+                      smooth: float = 1.0) -> torch.Tensor:
+    """Soft Dice loss of the contact mask (ours, beside the paper's L1): 1 - (2 |p M_con| + s) / (|p| + |M_con| + s)
+    over the atlas texels of each sample (p = sigmoid(logits)), mean over the batch.
+
+    It scores the overlap itself, so the rare contact texels weigh as much as the rest of the atlas;
+    ``smooth`` (texels) keeps a sample without contact from dividing by zero (its loss is then |p| / (|p| + s)).
+
+    Args:
+        contact_logits: (B, 1, R, R) float. M_con: (B, 1, R, R) float 0/1. M: (B or 1, 1, R, R) float 0/1.
+        smooth: > 0, in texels.
+    """
+    check_shape("contact_logits", contact_logits, ("B", 1, "H", "W"))
+    check_shape("M_con", M_con, tuple(contact_logits.shape))
+    if not smooth > 0:
+        raise ValueError(f"smooth: expected > 0, got {smooth}")
+    p = torch.sigmoid(contact_logits) * M
+    t = M_con * M
+    inter = (p * t).flatten(1).sum(1)
+    return (1.0 - (2.0 * inter + smooth) / (p.flatten(1).sum(1) + t.flatten(1).sum(1) + smooth)).mean()
 
 
 def vertex_loss(V_hat: torch.Tensor, V: torch.Tensor) -> torch.Tensor:

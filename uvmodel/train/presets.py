@@ -49,17 +49,20 @@ _RGB2UV = {
 
 def rgb2uv_preset(name: str, **overrides) -> Preset:
     """The named preset with loop options overridden (``epochs``, ``batch_size``, ``lr``, ``seed``, ``workers``,
-    ``device``; None values are ignored), with ``root`` the root mode, and with ``contact_loss`` (l1|bce) /
-    ``contact_pos_weight`` the contact term's form."""
+    ``device``; None values are ignored), with ``root`` the root mode, ``decoders`` (separate|shared) the
+    network's decoders, ``contact_loss`` (``rgb2uv_task.CONTACT_FORMS``) / ``contact_pos_weight`` the contact
+    term's form, ``contact_target`` (paper|interpolated) its target and ``texture_geometry`` (attached|detached) what L_texture's gradient reaches."""
     if name not in _RGB2UV:
         raise ValueError(f"--preset: expected one of {', '.join(PRESET_NAMES)}, got {name!r}")
     preset = _RGB2UV[name]
-    root = overrides.pop("root", None)
+    net_options = {k: v for k in ("root", "decoders") if (v := overrides.pop(k, None)) is not None}
     loss = {k: v for k, v in (("contact_form", overrides.pop("contact_loss", None)),
-                              ("contact_pos_weight", overrides.pop("contact_pos_weight", None))) if v is not None}
+                              ("contact_pos_weight", overrides.pop("contact_pos_weight", None)),
+                              ("contact_target", overrides.pop("contact_target", None)),
+                              ("texture_geometry", overrides.pop("texture_geometry", None))) if v is not None}
     train = replace(preset.train, **{k: v for k, v in overrides.items() if v is not None})
-    net = replace(preset.net, root=root) if root else preset.net
-    return replace(preset, train=train, net=net, weights=replace(preset.weights, **loss))
+    return replace(preset, train=train, net=replace(preset.net, **net_options),
+                   weights=replace(preset.weights, **loss))
 
 
 @dataclass(frozen=True)

@@ -56,7 +56,8 @@ def wrist_depth(root: str, object_centre: torch.Tensor, root_offset: torch.Tenso
 
 def decode_hand(mapper, uv: torch.Tensor, contact_logits: torch.Tensor, root_offset: torch.Tensor,
                 K: torch.Tensor, image_size: int, root: str, object_centre: torch.Tensor,
-                gt_root_depth: torch.Tensor | None = None, uvd: UVDConfig = UVDConfig()) -> DecodedHand:
+                gt_root_depth: torch.Tensor | None = None, uvd: UVDConfig = UVDConfig(),
+                contact_threshold: float = 0.5) -> DecodedHand:
     """Mesh and contact from the network's maps.
 
     Args:
@@ -65,10 +66,11 @@ def decode_hand(mapper, uv: torch.Tensor, contact_logits: torch.Tensor, root_off
         K: (B, 3, 3) crop intrinsics, pixels. image_size: crop side in pixels.
         root: "object" (wrist depth = object centre depth + root_offset) or "gt" (``gt_root_depth``).
         object_centre: (B, 3) metres, crop camera. gt_root_depth: (B,) metres, needed when root is "gt".
+        contact_threshold: a vertex is in contact when its sampled contact probability is at least this.
     """
     depth = wrist_depth(root, object_centre, root_offset, gt_root_depth)
     verts = uvd_to_xyz(mapper.map_to_mesh(uv), K, (image_size, image_size), depth, uvd)
-    contact = contact_from_map(mapper, torch.sigmoid(contact_logits)[:, 0])
+    contact = contact_from_map(mapper, torch.sigmoid(contact_logits)[:, 0], contact_threshold)
     return DecodedHand(verts, contact, depth)
 
 
@@ -77,14 +79,16 @@ def decode_batch(model, mapper, topology, image, K, centre, root: str, gt_root) 
     (B, V) bool, root_depth (B,), uv, contact_prob, texture maps and K_crop (see ``uvmodel.infer.predict.Prediction``).
 
     Args:
-        model: an ``RGB2UV`` (called as ``model(image, object_hint)``). mapper: its topology's ``UVMapper`` at R.
+        model: an ``RGB2UV`` (called as ``model(image, object_hint)``; contact at its ``contact_threshold``).
+            mapper: its topology's ``UVMapper`` at R.
         topology: the ``graspeval`` hand topology (joints from vertices). image: (B, 3, S, S) crops in [0, 1].
         K: (B, 3, 3) crop intrinsics, pixels. centre: (B, 3) object centre, metres, crop camera.
         root, gt_root: as ``decode_hand``.
     """
     S = model.config.image_size
     out = model(image, object_hint(centre, K, S))
-    hand = decode_hand(mapper, out.uv, out.contact_logits, out.root_offset, K, S, root, centre, gt_root)
+    hand = decode_hand(mapper, out.uv, out.contact_logits, out.root_offset, K, S, root, centre, gt_root,
+                       contact_threshold=model.contact_threshold)
     verts = hand.verts.double().cpu().numpy()
     return {"verts": verts, "joints": topology.joints_from_vertices(verts), "contact": hand.contact.cpu().numpy(),
             "root_depth": hand.root_depth.cpu().numpy(), "uv": out.uv.cpu().numpy(),
