@@ -11,7 +11,7 @@ import typer
 
 from uvmodel.cli_common import err, fail
 
-__all__ = ["demo_split", "gallery", "grasp_quality", "hand", "synth", "worker_count"]
+__all__ = ["bank", "demo_split", "gallery", "grasp_quality", "hand", "synth", "worker_count"]
 
 # Each command imports what it needs when it runs (numpy, torch, graspeval, the uvmodel modules): `uvmodel --help`
 # and a plain `pip install uvgrasp` without torch must stay light.
@@ -137,16 +137,41 @@ def synth(
                               "(none shared between splits, nor with the demo split)."),
     elevation: float = typer.Option(0.0, "--elevation", min=0.0, max=0.6,
                                     help="Camera pitch range in radians (0: gravity exactly image-down)."),
+    bank_file: Optional[Path] = typer.Option(None, "--bank", help="Render the grasps of this grasp bank (`uvmodel "
+                                             "bank`; --split picks its rows) instead of synthesising grasps."),
 ) -> None:
     """Write a synthetic dataset: images, masks, labels, index.json, card.md and a schema v1 gt.npz."""
     from uvmodel.data.commands import run_synth
 
     processes = worker_count(workers)
+    if bank_file is not None and not bank_file.is_file():
+        fail(f"--bank: {str(bank_file)!r} is not a file")
     try:
-        summary = run_synth(out, n, size, seed, objects, image_format, err, processes, views, split, elevation)
+        summary = run_synth(out, n, size, seed, objects, image_format, err, processes, views, split, elevation,
+                            bank_file)
     except (KeyError, ValueError) as exc:
         fail(str(exc))
     err.print(f"wrote {summary.n_written} samples to {out} ({summary.n_skipped} already there)", highlight=False)
+
+
+def bank(
+    out: Path = typer.Option(..., "--out", help="Bank file to write (.npz; OUT.parts/ keeps finished objects)."),
+    n: int = typer.Option(..., "--n", min=1, help="Grasps in all, shared out over the objects in turn."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the synthesis and of the train/val split."),
+    objects: Optional[str] = typer.Option(None, "--objects", help="Comma-separated object ids (default: the 21 DexYCB objects)."),
+    val_share: float = typer.Option(0.1, "--val-share", min=0.0, max=0.9, help="Share of grasps in the val split."),
+    workers: str = typer.Option("auto", "--workers", help="Processes (one object per task): a number, or auto."),
+) -> None:
+    """Synthesise physically checked grasps and store their parameters as a grasp bank (`uvmodel synth --bank`)."""
+    from uvmodel.data.commands import run_bank
+
+    if out.suffix != ".npz":
+        fail(f"--out: expected a file ending in .npz, got {str(out)!r}")
+    try:
+        path = run_bank(out, n, seed, objects, val_share, worker_count(workers), err)
+    except (KeyError, ValueError, RuntimeError) as exc:
+        fail(str(exc))
+    err.print(f"wrote {path}", highlight=False)
 
 
 def demo_split(

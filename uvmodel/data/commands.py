@@ -15,7 +15,7 @@ from uvmodel.data.quality import measure_grasp_quality, write_quality_report
 from uvmodel.data.scene import SceneConfig
 from uvmodel.data.synth import SynthConfig, write_dataset
 
-__all__ = ["run_demo_split", "run_grasp_quality", "run_synth"]
+__all__ = ["run_bank", "run_demo_split", "run_grasp_quality", "run_synth"]
 
 
 def _object_ids(objects: str | None) -> list[str]:
@@ -48,18 +48,39 @@ def run_grasp_quality(out: Path, per_object: int, seed: int, objects: str | None
 
 
 def run_synth(out: Path, n: int, size: int, seed: int, objects: str | None, image_format: str, console,
-              workers: int = 1, views: int = 1, split: str = "", elevation: float = 0.0):
+              workers: int = 1, views: int = 1, split: str = "", elevation: float = 0.0, bank: Path | None = None):
     """Write (or resume) a dataset with a progress bar, in ``workers`` processes; returns the ``SynthSummary``.
 
-    views: cameras per grasp; split: "", "train", "val" or "test" (the grasp seed's offset);
-    elevation: radians, the camera pitch range (0 keeps gravity exactly image-down).
+    views: cameras per grasp; split: "", "train", "val" or "test" (the grasp seed's offset; with ``bank``, the
+    bank's rows of that split); elevation: radians, the camera pitch range (0 keeps gravity exactly image-down);
+    bank: a grasp bank file (``uvmodel bank``) to render from instead of synthesising grasps.
     """
-    config = SynthConfig(n=n, size=size, seed=seed, objects=tuple(_object_ids(objects)), image_format=image_format,
-                         views=views, split=split, scene=SceneConfig(elevation_spread=elevation))
+    from graspeval.files import sha256_file
+
+    chosen = tuple(_object_ids(objects)) if (objects is not None or bank is None) else ()
+    bank_options = {} if bank is None else {"bank": str(bank), "bank_sha256": sha256_file(bank)}
+    config = SynthConfig(n=n, size=size, seed=seed, objects=chosen, image_format=image_format,
+                         views=views, split=split, scene=SceneConfig(elevation_spread=elevation), **bank_options)
     with Progress(console=console, transient=True) as bar:
         task = bar.add_task("synth", total=n)
         return write_dataset(out, config, progress=lambda label: bar.update(task, advance=1, description=label),
                              workers=workers)
+
+
+def run_bank(out: Path, n: int, seed: int, objects: str | None, val_share: float, workers: int, console) -> Path:
+    """Synthesise a grasp bank (``uvmodel.data.bank.make_bank``) with a progress bar; returns its path."""
+    from uvmodel.data.bank import make_bank
+
+    ids = tuple(_object_ids(objects))
+    with Progress(console=console, transient=True) as bar:
+        task = bar.add_task("bank", total=len(ids))
+
+        def step(object_id, counts) -> None:
+            bar.update(task, advance=1, description=f"{object_id} ({counts['grasps']} grasps, "
+                                                    f"{counts['rejected']} rejected)")
+
+        return make_bank(out, n, seed, ids, val_share=val_share, workers=workers, command=_command_line(),
+                         progress=step)
 
 
 def run_demo_split(out: Path, n: int, size: int, seed: int, console) -> list[Path]:

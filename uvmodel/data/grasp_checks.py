@@ -36,7 +36,8 @@ class GraspCheck:
 
 
 def check_grasps(hand_verts: np.ndarray, geometry, regions: HandRegions, contact_m: float = 0.004,
-                 hand_faces_closed: np.ndarray | None = None) -> list[GraspCheck]:
+                 hand_faces_closed: np.ndarray | None = None,
+                 siv_gate: tuple[float, int] | None = None) -> list[GraspCheck]:
     """PD, SIV and contact of each grasp.
 
     Args:
@@ -45,6 +46,8 @@ def check_grasps(hand_verts: np.ndarray, geometry, regions: HandRegions, contact
         regions: the hand's parts (``hand_regions``).
         contact_m: contact distance of a vertex, metres.
         hand_faces_closed: (F, 3) int, the closed (watertight) hand's triangles, for SIV; None: SIV is NaN.
+        siv_gate: (max PD metres, min parts in contact): SIV (the costly check) only for grasps within both,
+            NaN for the others (a rejection rule that tests PD and contact first never reads it); None: all.
 
     Returns:
         one ``GraspCheck`` per grasp.
@@ -60,7 +63,8 @@ def check_grasps(hand_verts: np.ndarray, geometry, regions: HandRegions, contact
         contact = inside | (dist <= contact_m)
         parts = tuple(PART_NAMES[k] for k in np.unique(regions.part[contact]))
         in_contact = bool(inside.any() or (dist <= GRASPTTA_CONTACT_M).any())
-        siv = float("nan") if hand_faces_closed is None else siv_solid(verts, hand_faces_closed, geometry)
+        gated = siv_gate is not None and (pd_m > siv_gate[0] or len(parts) < siv_gate[1])
+        siv = float("nan") if hand_faces_closed is None or gated else siv_solid(verts, hand_faces_closed, geometry)
         out.append(GraspCheck(float(pd_m), siv, parts, in_contact, contact))
     return out
 

@@ -58,8 +58,15 @@ class GraspSynthConfig:
     contact_m: float = 0.004  # contact distance of a vertex, metres (HO3D definition)
     max_rounds: int = 5  # resampling rounds before giving up on the missing grasps
     oversample: float = 1.5  # each round optimises this many candidates per missing grasp
+    # Speed options (added after the demo split; their defaults make the grasps the demo split was made with):
+    normals_refresh: int = 1  # steps between updates of the hand normals that orient the object-into-hand term
+    adaptive_oversample: bool = False  # later rounds: missing / (acceptance so far) candidates, not oversample x
+    min_acceptance: float = 0.15  # adaptive_oversample: the acceptance rate assumed at the least
 
     def __post_init__(self) -> None:
+        if self.normals_refresh < 1 or not 0 < self.min_acceptance <= 1:
+            raise ValueError(f"normals_refresh >= 1 and min_acceptance in (0, 1] expected, got "
+                             f"{self.normals_refresh}, {self.min_acceptance}")
         if self.n_steps < 1 or self.max_rounds < 1 or self.oversample < 1:
             raise ValueError(f"n_steps, max_rounds >= 1 and oversample >= 1 expected, got "
                              f"{self.n_steps}, {self.max_rounds}, {self.oversample}")
@@ -212,7 +219,7 @@ def _place(layer: HandLayer, basis: PoseBasis, regions: HandRegions, batch: _Bat
     return (local - centre) @ batch.rotation().transpose(1, 2) + batch.palm[:, None]
 
 
-def _loss(verts, sdf, surface, regions, basis, batch, config, ramp):
+def _loss(verts, sdf, surface, regions, basis, batch, config, ramp, normals=None):
     d_mm = sdf_lookup(sdf, verts) * 1000.0
     pads = torch.stack([d_mm[:, torch.as_tensor(p)].min(dim=1).values for p in regions.pads], dim=1)
     palm = d_mm[:, torch.as_tensor(regions.palm)].min(dim=1).values
@@ -220,8 +227,9 @@ def _loss(verts, sdf, surface, regions, basis, batch, config, ramp):
     repulse = config.w_repulse * ramp * torch.relu(config.margin_m * 1000.0 - d_mm).sum(dim=1)
     intrude = 0.0
     if config.w_intrude > 0:
-        with torch.no_grad():  # the normal only orients the test; the gradient acts through the vertex
-            normals = vertex_normals(verts, surface.hand_faces)
+        if normals is None:
+            with torch.no_grad():  # the normal only orients the test; the gradient acts through the vertex
+                normals = vertex_normals(verts, surface.hand_faces)
         intrude_mm = object_intrusion(surface.points, verts, normals, surface.candidates, config.intrude_radius_m,
                                       config.intrude_margin_m) * 1000.0
         intrude = config.w_intrude * ramp * surface.area_cm2 * intrude_mm
@@ -239,6 +247,7 @@ def _optimise(layer, basis, regions, sdf, surface: _Surface, batch: _Batch, conf
         {"params": [batch.palm], "lr": config.lr_transl},
         {"params": [batch.betas], "lr": config.lr_betas},
     ])
+    normals = None
     for step in range(config.n_steps):
         ramp = 1.0 + (config.repulse_ramp - 1.0) * step / max(config.n_steps - 1, 1)
         opt.zero_grad()
@@ -246,7 +255,10 @@ def _optimise(layer, basis, regions, sdf, surface: _Surface, batch: _Batch, conf
         if config.w_intrude > 0 and step % config.intrude_refresh == 0:
             surface.candidates = hand_candidates(surface.points, verts, _N_CANDIDATES,
                                                  config.intrude_radius_m + _REACH_SLACK_M)
-        loss = _loss(verts, sdf, surface, regions, basis, batch, config, ramp)
+        if config.w_intrude > 0 and config.normals_refresh > 1 and step % config.normals_refresh == 0:
+            with torch.no_grad():  # the hand turns little in a few steps: the normals are reused until the next
+                normals = vertex_normals(verts, surface.hand_faces)
+        loss = _loss(verts, sdf, surface, regions, basis, batch, config, ramp, normals)
         loss.backward()
         opt.step()
 
@@ -306,14 +318,15 @@ def synthesize_grasps(object_id: str, n: int, seed: int, config: GraspSynthConfi
             missing = n - len(kept)
             if missing <= 0:
                 break
-            m = int(np.ceil(missing * config.oversample))
+            m = _round_size(missing, n_candidates, n_candidates - n_failed, config)
             batch = _new_batch([_sample_approach(rng, sdf, obj.vertices, regions, basis, layer.n_shape, config)
                                 for _ in range(m)], layer.dtype)
             _optimise(layer, basis, regions, sdf, surface, batch, config)
             candidates = _candidates(layer, basis, regions, batch, gravity_rng, config)
             n_candidates += m
             verts = np.stack([c["verts"] for c in candidates]).astype(np.float64)
-            checks = check_grasps(verts, geometry, regions, config.contact_m, layer.data.faces_closed)
+            checks = check_grasps(verts, geometry, regions, config.contact_m, layer.data.faces_closed,
+                                  siv_gate=(config.max_pd_m, config.min_parts_in_contact))
             for cand, check in zip(candidates, checks):
                 cand["check"] = check
                 if _accept(cand, simulator, config):
@@ -327,6 +340,15 @@ def synthesize_grasps(object_id: str, n: int, seed: int, config: GraspSynthConfi
     return GraspSet(object_id, stack("axis_angle"), stack("betas"), stack("transl"), stack("verts"),
                     stack("joints"), stack("gravity"), stack("sd_m"), tuple(c["check"] for c in kept),
                     n_candidates, n_failed, time.perf_counter() - start)
+
+
+def _round_size(missing: int, tried: int, passed: int, config: GraspSynthConfig) -> int:
+    """Candidates to optimise in the next round: ``oversample`` x missing, or with ``adaptive_oversample`` after
+    the first round missing / (the acceptance rate so far, at least ``min_acceptance``) x 1.1."""
+    if not config.adaptive_oversample or tried == 0:
+        return int(np.ceil(missing * config.oversample))
+    rate = max(passed / tried, config.min_acceptance)
+    return int(np.ceil(missing / rate * 1.1))
 
 
 def _candidates(layer, basis, regions, batch, gravity_rng, config) -> list[dict]:

@@ -44,15 +44,20 @@ def write_dataset(out: Path, config: SynthConfig, progress=None, workers: int = 
                                 "objects": tuple(DEXYCB_OBJECT_IDS)})
     out = Path(out)
     _check_or_write_config(out, config)
-    plan = plan_samples(config)
+    bank = None
+    if config.bank:
+        from uvmodel.data.bank import read_bank
+
+        bank = read_bank(config.bank)
+    plan = plan_samples(config, bank)
     need = {oid: 1 + max(k for o, k in plan if o == oid) for oid in set(o for o, _ in plan)}
     todo = [i for i in range(len(plan)) if not (out / "labels" / f"{sample_id(i)}.npz").is_file()]
     step = (lambda index: progress(f"{sample_id(index)} {plan[index][0]}")) if progress else (lambda index: None)
     for index in sorted(set(range(len(plan))) - set(todo)):
         step(index)
     if int(workers) > 1 and len(todo) > 1:
-        missing = {oid for oid in {plan[i][0] for i in todo}
-                   if load_bank(out / "grasps" / f"{oid}.npz", need[oid]) is None}
+        missing = set() if bank is not None else {oid for oid in {plan[i][0] for i in todo}
+                                                  if load_bank(out / "grasps" / f"{oid}.npz", need[oid]) is None}
         write_samples_in_pool(out, config, plan, todo, need, missing, int(workers), step)
     elif todo:
         with torch_threads(1):
@@ -62,25 +67,28 @@ def write_dataset(out: Path, config: SynthConfig, progress=None, workers: int = 
                 step(index)
     counts = write_index(out, plan, config)
     write_gt(out, plan)
-    write_card(out, config, counts)
+    write_card(out, config, counts, bank, plan)
     return SynthSummary(str(out), len(todo), len(plan) - len(todo), counts)
 
 
 # Options added after the demo split was made; left out of config.json at their defaults, so a dataset
 # made before them (assets/demo) keeps its bytes and the same command still resumes into it.
-_LATER_DEFAULTS = {"views": 1, "split": ""}
+_LATER_DEFAULTS = {"views": 1, "split": "", "bank_sha256": ""}
 _LATER_SCENE_DEFAULTS = {"elevation_spread": 0.0}
+_LATER_GRASP_DEFAULTS = {"normals_refresh": 1, "adaptive_oversample": False, "min_acceptance": 0.15}
 
 
 def config_record(config: SynthConfig) -> str:
     """The JSON of config.json: every option, less those of ``_LATER_DEFAULTS`` that keep their default."""
     record = asdict(config)
+    del record["bank"]  # where the bank file lies is not part of the dataset (its hash is)
     for key, default in _LATER_DEFAULTS.items():
         if record[key] == default:
             del record[key]
-    for key, default in _LATER_SCENE_DEFAULTS.items():
-        if record["scene"][key] == default:
-            del record["scene"][key]
+    for group, defaults in (("scene", _LATER_SCENE_DEFAULTS), ("grasp", _LATER_GRASP_DEFAULTS)):
+        for key, default in defaults.items():
+            if record[group][key] == default:
+                del record[group][key]
     return json.dumps(record, sort_keys=True, indent=1)
 
 

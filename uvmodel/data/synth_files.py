@@ -74,7 +74,7 @@ def _views_lines(config) -> list[str]:
     if config.scene.elevation_spread > 0:
         lines.append(f"- Elevation: camera pitch within +-{config.scene.elevation_spread:.2f} rad, so gravity points "
                      "image-down within that angle (each label's `gravity` is exact).")
-    if config.split:
+    if config.split and not config.bank_sha256:  # a bank's split is its rows' (see the bank lines)
         lines.append(f"- Split `{config.split}`: grasps synthesised with seed {grasp_seed(config)} (seed + the split's "
                      "offset), so no grasp is shared with the other splits or the demo split.")
     return lines
@@ -94,8 +94,27 @@ def _sd_rule_lines(grasp_config) -> list[str]:
             "protocol changes, so it is not graspeval's `sd_cm` of the same grasp."]
 
 
-def write_card(out: Path, config, counts: dict[str, int]) -> Path:
-    """Write card.md: provenance, layout, parameter ranges, counts per object, seed."""
+def _bank_lines(config, bank: dict, plan: list[tuple[str, int]], counts: dict[str, int]) -> list[str]:
+    """The card's grasp paragraph and counts table for a dataset rendered from a grasp bank."""
+    record = json.loads(str(bank["record"]))
+    lines = [f"- Grasps: rows of the grasp bank with sha256 `{config.bank_sha256}` (`uvmodel.data.bank`; made by "
+             f"`{record.get('command', '')}`, grasp seed {record.get('grasp_seed')}), split "
+             f"`{config.split or 'all'}`: parameters only, the hand rebuilt with the float64 hand layer and the "
+             "contact labels with graspeval's exact distances. No grasp is synthesised here.", ""]
+    table = ["| object | samples | grasps | mean PD mm | mean SD cm |", "|---|---|---|---|---|"]
+    for oid in counts:
+        rows = sorted({k for o, k in plan if o == oid})
+        table.append(f"| {oid} | {counts[oid]} | {len(rows)} | {1000 * float(bank['pd_m'][rows].mean()):.2f} | "
+                     f"{100 * float(np.nanmean(bank['sd_m'][rows])):.2f} |")
+    return lines + table
+
+
+def write_card(out: Path, config, counts: dict[str, int], bank: dict | None = None,
+               plan: list[tuple[str, int]] | None = None) -> Path:
+    """Write card.md: provenance, layout, parameter ranges, counts per object, seed (with ``bank``, the bank's
+    rows ``plan`` used instead of the synthesis' rules)."""
+    if bank is not None:
+        return _write_bank_card(out, config, counts, bank, plan)
     g, s = config.grasp, config.scene
     lines = [
         "# Synthetic hand-object dataset", "",
@@ -125,6 +144,27 @@ def write_card(out: Path, config, counts: dict[str, int]) -> Path:
         "## Counts per object", "",
         "| object | samples | grasps | candidates | rejected | mean PD mm | mean SD cm |", "|---|---|---|---|---|---|---|",
         *_grasp_rows(out, counts), "",
+    ]
+    path = out / "card.md"
+    atomic_write_text(path, "\n".join(lines))
+    return path
+
+
+def _write_bank_card(out: Path, config, counts: dict[str, int], bank: dict, plan: list[tuple[str, int]]) -> Path:
+    s = config.scene
+    lines = [
+        "# Synthetic hand-object dataset (rendered from a grasp bank)", "",
+        f"Made by `uvmodel synth --bank` (uvgrasp) with seed {config.seed}: {config.n} samples, {config.size} x "
+        f"{config.size} pixels, hand model `openhand-right`, {len(counts)} objects of the bundled library.", "",
+        "## Layout", "", LAYOUT.replace("the grasp bank the samples were drawn from (object frame) with PD, SD, "
+                                        "rejection counts", "(none: the grasps are the bank's rows)"),
+        "## How a sample is made", "",
+        f"- Camera: +y (image down) along the grasp's gravity; azimuth within +-{s.azimuth_spread:.2f} rad; focal "
+        f"length {s.focal_ratio[0]}-{s.focal_ratio[1]} x size; the pair spans {s.fill[0]}-{s.fill[1]} of the image.",
+        *_views_lines(config),
+        "- Sample i draws everything else from `numpy.random.default_rng([seed, i, 7])`: the same bank and "
+        "options give the same bytes, in any order, with any number of workers and after a resume.", "",
+        "## Grasps and counts per object", "", *_bank_lines(config, bank, plan, counts), "",
     ]
     path = out / "card.md"
     atomic_write_text(path, "\n".join(lines))

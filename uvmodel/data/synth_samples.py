@@ -53,6 +53,11 @@ class SynthConfig:
     image_format: str = "png"  # "png" or "jpg" (quality 92)
     grasp: GraspSynthConfig = field(default_factory=GraspSynthConfig)
     scene: SceneConfig = field(default_factory=SceneConfig)
+    # Render from a grasp bank (``uvmodel.data.bank``) instead of synthesising grasps: ``bank`` is its path (not
+    # recorded: the dataset does not depend on where the file lies), ``bank_sha256`` its hash (recorded);
+    # ``split`` then picks the bank's rows of that split ("" all), ``objects`` (when given) its rows of them.
+    bank: str = ""
+    bank_sha256: str = ""
 
     def __post_init__(self) -> None:
         if self.n < 1 or self.size < 16:
@@ -63,15 +68,28 @@ class SynthConfig:
             raise ValueError(f"views: expected >= 1, got {self.views}")
         if self.split not in SPLIT_SEED_OFFSET:
             raise ValueError(f"split: expected one of {sorted(SPLIT_SEED_OFFSET)}, got {self.split!r}")
+        if bool(self.bank) != bool(self.bank_sha256):
+            raise ValueError("bank and bank_sha256: expected both or neither")
 
 
 def sample_id(index: int) -> str:
     return f"{index:06d}"
 
 
-def plan_samples(config: SynthConfig) -> list[tuple[str, int]]:
+def plan_samples(config: SynthConfig, bank: dict | None = None) -> list[tuple[str, int]]:
     """(object id, grasp number) of every sample: objects in turn, so counts differ by at most one;
-    with ``views`` K, samples K i .. K i + K - 1 show the same grasp from K cameras."""
+    with ``views`` K, samples K i .. K i + K - 1 show the same grasp from K cameras.
+
+    With a ``bank`` (``uvmodel.data.bank.read_bank``): (object id, bank row), the rows of the config's split
+    (and objects) in bank order, sample K i .. K i + K - 1 showing row i (cycling when n asks for more)."""
+    if bank is not None:
+        from uvmodel.data.bank import bank_rows
+
+        rows = bank_rows(bank, config.split, config.objects)
+        if not len(rows):
+            raise ValueError(f"bank: no grasp of split {config.split!r} and objects {config.objects}")
+        picked = [int(rows[(i // config.views) % len(rows)]) for i in range(config.n)]
+        return [(str(bank["object_id"][r]), r) for r in picked]
     objects = config.objects
     return [(objects[(i // config.views) % len(objects)], (i // config.views) // len(objects))
             for i in range(config.n)]
@@ -121,8 +139,10 @@ def _camera_hand_params(layer, bank: dict, k: int, pose: np.ndarray) -> tuple[np
     return axis_angle, (verts_cam - unshifted).mean(axis=0)
 
 
-def _write_sample(out: Path, index: int, object_id: str, bank: dict, k: int, config: SynthConfig, assets) -> None:
-    """Render sample ``index`` from its own generator and write image, mask, then labels (the completion mark)."""
+def _write_sample(out: Path, index: int, object_id: str, bank: dict, k: int, config: SynthConfig, assets,
+                  grasp_index: int | None = None) -> None:
+    """Render sample ``index`` from its own generator and write image, mask, then labels (the completion mark);
+    ``grasp_index``: what the labels call the grasp (default ``k``)."""
     layer, library, hand_mesh, object_meshes = assets
     obj = library.get(object_id)
     rng = np.random.default_rng([config.seed, index, 7])
@@ -141,7 +161,7 @@ def _write_sample(out: Path, index: int, object_id: str, bank: dict, k: int, con
               "hand_transl": transl.astype(np.float32), "object_pose": pose.astype(np.float32),
               "K": scene.K.astype(np.float32), "contact": bank["contact"][k],
               "gravity": (pose[:3, :3] @ bank["gravity"][k]).astype(np.float32),
-              "object_id": np.asarray(object_id), "grasp_index": np.asarray(k),
+              "object_id": np.asarray(object_id), "grasp_index": np.asarray(k if grasp_index is None else grasp_index),
               "render_params": np.asarray(json.dumps(scene.render_params, sort_keys=True))}
     atomic_write(out / "labels" / f"{sid}.npz", lambda p: np.savez_compressed(p, **labels))
 
@@ -164,11 +184,28 @@ def load_assets():
 
 def make_sample(out: Path, index: int, object_id: str, k: int, config: SynthConfig, assets, banks: dict,
                  need: dict[str, int]) -> None:
-    """Write sample ``index`` (grasp ``k`` of ``object_id``), loading or synthesising the bank into ``banks``."""
+    """Write sample ``index`` (grasp ``k`` of ``object_id``), loading or synthesising the bank into ``banks``;
+    with ``config.bank``, grasp ``k`` is that bank's row, rebuilt from its parameters."""
+    if config.bank:
+        _write_sample(out, index, object_id, _bank_grasp(config, k, assets, banks), 0, config, assets, grasp_index=k)
+        return
     if object_id not in banks:
         banks[object_id] = grasp_bank(out, object_id, need[object_id], config, assets)
     bank = banks[object_id]
     _write_sample(out, index, object_id, bank, k % len(bank["verts"]), config, assets)
+
+
+def _bank_grasp(config: SynthConfig, row: int, assets, cache: dict) -> dict:
+    """Row ``row`` of the config's bank (read once per process, its hash checked) as a one-grasp bank dict."""
+    from graspeval.files import sha256_file
+    from uvmodel.data.bank import bank_grasp, read_bank
+
+    if "bank" not in cache:
+        if sha256_file(config.bank) != config.bank_sha256:
+            raise ValueError(f"--bank: {config.bank} is not the bank this dataset was made from (sha256 differs)")
+        cache["bank"], cache["layer64"], cache["geometries"] = (read_bank(config.bank),
+                                                                 HandLayer(HAND_MODEL, dtype=torch.float64), {})
+    return bank_grasp(cache["bank"], row, cache["layer64"], assets[1], CONTACT_M, cache["geometries"])
 
 
 @contextlib.contextmanager
