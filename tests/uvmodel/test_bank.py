@@ -126,3 +126,25 @@ def test_make_bank_synthesises_from_a_seed_no_split_uses(tmp_path, isolated_cach
     assert np.array_equal(read_bank(again)["hand_axis_angle"], bank["hand_axis_angle"])
     with pytest.raises(ValueError, match="made with other options"):
         make_bank(tmp_path / "b.npz", 2, 4, (oid,), config=replace(quick, n_steps=1), command="test")
+
+
+def test_cli_synth_from_a_bank_and_its_errors(tiny_bank, tmp_path):
+    from typer.testing import CliRunner
+
+    from uvmodel.cli import app
+
+    runner = CliRunner()
+    out = tmp_path / "ds"
+    args = ["synth", "--bank", str(tiny_bank), "--split", "val", "--out", str(out), "--n", "1", "--size", "32",
+            "--workers", "1", "--format", "jpg"]
+    result = runner.invoke(app, args)
+    assert result.exit_code == 0, result.output
+    assert json.loads((out / "index.json").read_text())["samples"][0]["grasp"] == 1
+    missing = runner.invoke(app, ["synth", "--bank", str(tmp_path / "none.npz"), "--out", str(out), "--n", "1"])
+    assert missing.exit_code == 2 and "--bank: " in missing.output and "is not a file" in missing.output
+    np.save(tmp_path / "junk.npy", np.zeros(2))
+    (tmp_path / "junk.npz").write_bytes((tmp_path / "junk.npy").read_bytes())
+    junk = runner.invoke(app, ["synth", "--bank", str(tmp_path / "junk.npz"), "--out", str(tmp_path / "j"), "--n", "1"])
+    assert junk.exit_code == 2 and "not a grasp bank" in junk.output and "Traceback" not in junk.output
+    bad = runner.invoke(app, ["bank", "--out", str(tmp_path / "b.txt"), "--n", "2"])
+    assert bad.exit_code == 2 and "--out: expected a file ending in .npz" in bad.output

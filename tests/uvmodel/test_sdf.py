@@ -50,6 +50,21 @@ def test_lookup_interpolates_between_grid_points(grid):
     assert np.abs(values - (radius[:, 0] - RADIUS)).max() < 0.05 * spacing + 2e-4
 
 
+def test_batched_lookup_equals_one_grasp_at_a_time(grid):
+    """All B grasps' points against the one volume equal B lookups of one grasp each, values and gradients
+    bit for bit (float32, as grasp synthesis runs)."""
+    sdf = grid.to_torch(torch.float32)
+    points = (torch.rand(5, 200, 3, generator=torch.Generator().manual_seed(2)) - 0.5) * 0.2
+    batched = points.clone().requires_grad_(True)
+    values = sdf_lookup(sdf, batched)
+    (values * torch.arange(1.0, 201.0)).sum().backward()
+    for b in range(5):
+        one = points[b:b + 1].clone().requires_grad_(True)
+        ref = sdf_lookup(sdf, one)
+        (ref * torch.arange(1.0, 201.0)).sum().backward()
+        assert torch.equal(values[b], ref[0].detach()) and torch.equal(batched.grad[b], one.grad[0])
+
+
 def test_lookup_outside_the_grid_is_positive_and_grows(grid):
     far = torch.tensor([[[0.5, 0.0, 0.0], [1.0, 0.0, 0.0]]], dtype=torch.float64)
     values = sdf_lookup(grid.to_torch(torch.float64), far)[0]

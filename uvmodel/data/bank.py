@@ -89,7 +89,10 @@ def read_bank(path: str | Path) -> dict[str, np.ndarray]:
     if not path.is_file():
         raise ValueError(ERR_BANK.format(path=path, reason="no such file"))
     try:
-        with np.load(path, allow_pickle=False) as f:
+        f = np.load(path, allow_pickle=False)
+        if not isinstance(f, np.lib.npyio.NpzFile):
+            raise ValueError("expected an .npz archive of arrays")
+        with f:
             data = {k: f[k] for k in f.files}
     except (OSError, ValueError) as exc:
         raise ValueError(ERR_BANK.format(path=path, reason=str(exc).splitlines()[0][:200])) from None

@@ -28,20 +28,28 @@ class Preset:
 
 
 # Measured on the 2-core development machine (reports/benchmarks.md, bm_rgb2uv): see the README for why
-# the cpu preset is what it is. The paper preset is the paper's: ResNet50, 256 px, R 256, batch 64,
-# 80 epochs, Adam 1e-4 divided by 10 at epochs 20, 40 and 60.
+# the cpu preset is what it is. The paper preset is the paper's where the paper gives a value: ResNet50, three
+# decoders, batch 64, 80 epochs, Adam 1e-4 divided by 10 at epochs 20, 40 and 60, L = L_P + L_grad + 10 L_Mcon
+# + L_V + 10 L_texture with the L1 contact term on M_con. Ours (the paper gives none): 256 px crops, R 256, the
+# decoder widths, the texel embedding, the wrist-depth head and its weight.
 _RGB2UV = {
     "paper": Preset("paper", RGB2UVConfig("resnet50", 256, 256, (256, 128, 64, 32, 32)),
                     TrainConfig(epochs=80, batch_size=64, lr=1e-4, milestones=(20, 40, 60)), AugmentConfig()),
-    "cpu": Preset("cpu", RGB2UVConfig("resnet18", 64, 32, (96, 64, 32, 32)),
+    # Three decoders at R 128: the contact ceiling (reports/uv/contact_ceiling.md) is 0.96 vertex IoU at R 128
+    # with the interpolated target and 0.78 at R 64 (the paper's M_con rule: 0.70 and 0.51 at the best read-back
+    # threshold, 0.86 even at infinite R). Widths: ResNet18 is 11.2 M parameters of the 12.5 M that a 25 MB
+    # float16 file holds, so each decoder gets (32, 32, 16, 16, 8, 8) and a 2-channel texel embedding.
+    "cpu": Preset("cpu", RGB2UVConfig("resnet18", 64, 128, (32, 32, 16, 16, 8, 8), texel_channels=2),
                   TrainConfig(epochs=20, batch_size=16, lr=1e-3, milestones=(15,), checkpoint_every=50),
                   AugmentConfig(scale=(0.9, 1.1), rotation_rad=0.3, shift=0.05),
                   # L_texture (about 3: 1 - SSIM is about 0.3 times 10) at the paper's weight 10 was 97 % of
                   # the loss, at weight 1 still 88 %, and the map did not learn (val MPJPE 7-9 cm root-relative
-                  # after 2-4 epochs); at 0.1 it is about as large as the other terms together.
-                  # Contact stays the paper's L1 (it learns "no contact anywhere" here: contact texels are 0.8 %
-                  # of the atlas at R 32); --contact-loss bce is the option, see assets/models/README.md
-                  LossWeights(texture=0.1)),
+                  # after 2-4 epochs); at 0.1 it is about as large as the other terms together. Rendered on the
+                  # detached map, it trains the texture decoder and the encoder, never the coordinate map.
+                  # Contact: a positive-weighted BCE plus Dice on the interpolated labels (the paper's L1 on
+                  # M_con learned "no contact anywhere": contact texels are 0.8 % of the atlas).
+                  LossWeights(texture=0.1, contact_form="bce+dice", contact_target="interpolated",
+                              texture_geometry="detached")),
     "tiny": Preset("tiny", RGB2UVConfig("resnet18", 64, 16, (16, 16, 8)),
                    TrainConfig(epochs=2, batch_size=4, lr=1e-3, steps_per_epoch=3, checkpoint_every=2), None),
 }

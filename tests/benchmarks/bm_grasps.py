@@ -1,0 +1,70 @@
+"""Benchmark: grasps per second of grasp synthesis, the demo split's rules against the grasp bank's speed options."""
+
+from __future__ import annotations
+
+import os
+import time
+
+import numpy as np
+import torch
+import torch._dynamo  # noqa: F401  (the first Adam imports it, 4 s: not part of the rate)
+
+from graspeval.report.benchmark_section import machine_description, write_section
+from uvmodel.data.bank import BANK_SYNTH
+from uvmodel.data.grasps import GraspSynthConfig, synthesize_grasps
+from uvmodel.hand import HandLayer
+
+OBJECTS = ("006_mustard_bottle", "025_mug", "004_sugar_box")
+PER_OBJECT = 8
+SEED = 0
+COMMAND = "make bench  (.venv/bin/python -m pytest -q -p no:xdist tests/benchmarks -o python_files='bm_*.py' -s)"
+BANK_GRASPS = 6000
+
+
+def _run(config) -> dict:
+    layer = HandLayer("openhand-right")
+    sets = [synthesize_grasps(oid, PER_OBJECT, SEED, config, layer=layer) for oid in OBJECTS]
+    n = sum(len(s) for s in sets)
+    seconds = sum(s.wall_s for s in sets)
+    return {"grasps": n, "seconds": seconds, "rate": n / seconds,
+            "candidates": sum(s.n_candidates for s in sets), "rejected": sum(s.n_rejected for s in sets),
+            "pd_mm": 1000 * float(np.mean([c.pd_m for s in sets for c in s.checks])),
+            "sd_cm": 100 * float(np.nanmean(np.concatenate([s.sd_m for s in sets])))}
+
+
+def test_bm_grasps():
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)  # as `uvmodel synth` and `uvmodel bank` run (their bytes depend on it)
+    try:
+        rows, rates = [], {}
+        for name, config in (("demo split's rules (`GraspSynthConfig()`)", GraspSynthConfig()),
+                             ("grasp bank (`uvmodel.data.bank.BANK_SYNTH`)", BANK_SYNTH)):
+            r = _run(config)
+            rates[name] = r["rate"]
+            rows.append(f"| {name} | {r['grasps']} | {r['candidates']} | {100 * r['rejected'] / r['candidates']:.0f} % "
+                        f"| {r['seconds']:.1f} | {r['rate']:.3f} | {r['pd_mm']:.2f} | {r['sd_cm']:.2f} | "
+                        f"{BANK_GRASPS / (2 * r['rate']) / 60:.0f} |")
+            print(rows[-1])
+    finally:
+        torch.set_num_threads(before)
+    speedup = list(rates.values())[1] / list(rates.values())[0]
+    load = ", ".join(f"{x:.2f}" for x in os.getloadavg())
+    table = "\n".join([
+        "| synthesis | grasps | candidates | rejected | seconds | grasps/s (one process) | mean PD mm | mean SD cm | "
+        f"minutes for {BANK_GRASPS:,} grasps, 2 workers |", "|---|---|---|---|---|---|---|---|---|", *rows])
+    write_section("grasp synthesis: grasps per second", f"""
+Machine: {machine_description()}; torch {torch.__version__}, 1 thread (as `uvmodel synth` / `uvmodel bank` run);
+load average after the run {load} (other jobs on the same cores inflate these figures).
+
+Command: `{COMMAND}`
+
+`synthesize_grasps` for {PER_OBJECT} accepted grasps of each of {', '.join(OBJECTS)} (seed {SEED}), one
+process: Adam against the object's SDF, then PD, contact and SIV, then SD (the rejection rules are the same in
+both rows: PD <= 3 mm, SIV <= 1 cm^3, >= 3 parts in contact, SD <= 2 cm). The bank's options: the hand normals
+that orient the object-into-hand term refreshed every 10 steps instead of every step, and rounds after the first
+sized by the acceptance so far (fewer small rounds of 250 steps each). In both rows SIV is computed only for
+candidates that pass PD and contact (the rule never reads it for the others). The last column assumes two
+workers at the one-process rate (one object per task). Speed-up: {speedup:.2f} x.
+
+{table}
+""")
