@@ -23,10 +23,12 @@ BANK_GRASPS = 6000
 
 def _run(config) -> dict:
     layer = HandLayer("openhand-right")
+    cpu0 = time.process_time()
     sets = [synthesize_grasps(oid, PER_OBJECT, SEED, config, layer=layer) for oid in OBJECTS]
+    cpu = time.process_time() - cpu0
     n = sum(len(s) for s in sets)
     seconds = sum(s.wall_s for s in sets)
-    return {"grasps": n, "seconds": seconds, "rate": n / seconds,
+    return {"grasps": n, "seconds": seconds, "cpu_s": cpu, "rate": n / cpu,
             "candidates": sum(s.n_candidates for s in sets), "rejected": sum(s.n_rejected for s in sets),
             "pd_mm": 1000 * float(np.mean([c.pd_m for s in sets for c in s.checks])),
             "sd_cm": 100 * float(np.nanmean(np.concatenate([s.sd_m for s in sets])))}
@@ -42,16 +44,17 @@ def test_bm_grasps():
             r = _run(config)
             rates[name] = r["rate"]
             rows.append(f"| {name} | {r['grasps']} | {r['candidates']} | {100 * r['rejected'] / r['candidates']:.0f} % "
-                        f"| {r['seconds']:.1f} | {r['rate']:.3f} | {r['pd_mm']:.2f} | {r['sd_cm']:.2f} | "
-                        f"{BANK_GRASPS / (2 * r['rate']) / 60:.0f} |")
+                        f"| {r['cpu_s']:.1f} | {r['seconds']:.1f} | {r['rate']:.3f} | {r['pd_mm']:.2f} | "
+                        f"{r['sd_cm']:.2f} | {BANK_GRASPS / (2 * r['rate']) / 60:.0f} |")
             print(rows[-1])
     finally:
         torch.set_num_threads(before)
     speedup = list(rates.values())[1] / list(rates.values())[0]
     load = ", ".join(f"{x:.2f}" for x in os.getloadavg())
     table = "\n".join([
-        "| synthesis | grasps | candidates | rejected | seconds | grasps/s (one process) | mean PD mm | mean SD cm | "
-        f"minutes for {BANK_GRASPS:,} grasps, 2 workers |", "|---|---|---|---|---|---|---|---|---|", *rows])
+        "| synthesis | grasps | candidates | rejected | CPU seconds | wall seconds | grasps per CPU second | mean PD mm | "
+        f"mean SD cm | minutes for {BANK_GRASPS:,} grasps, 2 workers |", "|---|---|---|---|---|---|---|---|---|---|",
+        *rows])
     write_section("grasp synthesis: grasps per second", f"""
 Machine: {machine_description()}; torch {torch.__version__}, 1 thread (as `uvmodel synth` / `uvmodel bank` run);
 load average after the run {load} (other jobs on the same cores inflate these figures).
@@ -63,8 +66,9 @@ process: Adam against the object's SDF, then PD, contact and SIV, then SD (the r
 both rows: PD <= 3 mm, SIV <= 1 cm^3, >= 3 parts in contact, SD <= 2 cm). The bank's options: the hand normals
 that orient the object-into-hand term refreshed every 10 steps instead of every step, and rounds after the first
 sized by the acceptance so far (fewer small rounds of 250 steps each). In both rows SIV is computed only for
-candidates that pass PD and contact (the rule never reads it for the others). The last column assumes two
-workers at the one-process rate (one object per task). Speed-up: {speedup:.2f} x.
+candidates that pass PD and contact (the rule never reads it for the others). Rates are per CPU second of this process (`time.process_time`), which other jobs on
+the machine disturb far less than the wall time; the last column assumes two workers on two free cores at that
+rate (one object per task). Speed-up of the bank's options over the demo split's rules: {speedup:.2f} x.
 
 {table}
 """)

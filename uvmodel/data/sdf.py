@@ -176,11 +176,10 @@ def sdf_lookup(sdf: TorchSDF, points: torch.Tensor) -> torch.Tensor:
     clamped = torch.maximum(torch.minimum(points, sdf.hi), sdf.lo)
     outside = (points - clamped).norm(dim=-1)
     norm = (clamped - sdf.lo) / (sdf.hi - sdf.lo) * 2 - 1
-    # every point against the one volume: (1, 1, 1, B P, 3), x y z order as grid_sample wants. A volume expanded
-    # to B copies would be copied, and its gradient zero-filled, B times per call (a third of a synthesis step).
-    grid = norm.reshape(1, 1, 1, -1, 3)
-    values = nnf.grid_sample(sdf.volume, grid, mode="bilinear", padding_mode="border", align_corners=True)
-    return values.reshape(points.shape[:2]) + outside
+    grid = norm[:, None, None]  # (B, 1, 1, P, 3), x y z order as grid_sample wants
+    vol = sdf.volume.expand(points.shape[0], -1, -1, -1, -1)
+    values = nnf.grid_sample(vol, grid, mode="bilinear", padding_mode="border", align_corners=True)
+    return values[:, 0, 0, 0] + outside
 
 
 def surface_samples(vertices: np.ndarray, faces: np.ndarray, n: int, seed: int) -> tuple[np.ndarray, float]:
