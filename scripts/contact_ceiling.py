@@ -94,20 +94,20 @@ def network_cost(R: int, batch: int = 16, repeats: int = 3) -> dict:
     net = replace(p.net, uv_resolution=R, decoder_channels=widths)
     task = RGB2UVTask(net, p.weights, preset="cpu")
     train_set, _ = rgb2uv_datasets(net, p.augment, Path("assets/demo"), Path("assets/demo"), 0, task.mapper)
-    t0 = time.perf_counter()
+    t0 = time.process_time()  # CPU seconds of this one-thread process: other jobs on the machine barely move them
     items = torch.utils.data.default_collate([train_set[i] for i in range(batch)])
-    load_s = time.perf_counter() - t0
+    load_s = time.process_time() - t0
     torch.manual_seed(0)
     model = task.build_model()
     opt = torch.optim.Adam(model.parameters(), lr=1e-4)
     times = []
     for _ in range(repeats + 1):
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         loss, _ = task.loss(model, items)
         opt.zero_grad()
         loss.backward()
         opt.step()
-        times.append(time.perf_counter() - t0)
+        times.append(time.process_time() - t0)
     n_params = sum(q.numel() for q in model.parameters())
     return {"R": R, "step_s": float(np.median(times[1:])), "load_batch_s": load_s, "params_M": n_params / 1e6,
             "fp16_MB": 2 * n_params / 1e6, "decoders": net.decoders,
@@ -148,6 +148,9 @@ def _markdown(data: Path, n: int, rows: list[dict], bilinear: list[dict], limit:
         f"({r['best_threshold']:.2f}) | {b['iou_paper_0.5']:.3f} | {r['iou_interp_0.5']:.3f} | "
         f"{r['iou_interp_best']:.3f} ({r['best_threshold_interp']:.2f}) | {1e3 * r['write_read_s_per_sample']:.2f} |"
         for r, b in zip(rows, bilinear))
+    steps = {c["R"]: c["step_s"] for c in costs}
+    ratio = (f"{steps[128]:.2f} s per step against {steps[64]:.2f} s at R = 64 and {steps[32]:.2f} s at R = 32"
+             if {32, 64, 128} <= set(steps) else "the step times above")
     cost = "\n".join(f"| {c['R']} | {', '.join(map(str, c['decoder_channels']))} | {c['params_M']:.2f} M | "
                       f"{c['fp16_MB']:.1f} MB | {c['step_s']:.2f} s | {c['load_batch_s']:.2f} s |" for c in costs)
     return f"""# Contact ceiling of the UV atlas
@@ -179,7 +182,8 @@ Read-back sampling: the mapper's default `fit` scheme; `bilinear` gives the same
 The cpu preset's RGB2UV (ResNet18, 64 px crops, three decoders of the widths shown, the first stages of the
 preset's widths; `decoders` separate) on a batch of 16 demo crops through the preset's data pipeline: one
 training step (forward, the preset's whole loss with the texture render, backward, Adam) and the loading of
-the batch (the maps built at R), median of 3 steps after one warm-up, one thread. Parameters and the float16
+the batch (the maps built at R; the first row's includes warming up), median of 3 steps after one warm-up, one thread, in CPU seconds of the process
+(the machine is shared; on two free cores with two threads a step takes less wall time). Parameters and the float16
 file size are what a committed checkpoint holds (the limit is 25 MB).
 
 | R | decoder widths | parameters | float16 | training step, batch 16 | loading the batch |
@@ -187,7 +191,7 @@ file size are what a committed checkpoint holds (the limit is 25 MB).
 {cost}
 
 Decision: the cpu preset takes R = 128 with the interpolated target: the only one of the three with a
-ceiling of at least 0.9; it costs the step time above against R = 64, and its atlas (7,671 texels for 1,646
+ceiling of at least 0.9; it costs {ratio}, and its atlas (7,671 texels for 1,646
 vertices) holds about 64 contact texels per sample instead of 3.8 at R = 32.
 """
 

@@ -48,8 +48,10 @@ ERR_BANK = "{path}: not a grasp bank ({reason})"
 def _bank_config():
     from uvmodel.data.grasps import GraspSynthConfig
 
-    # the synthesis' own rules, with its speed options on (measured in reports/benchmarks.md, "grasp synthesis")
-    return replace(GraspSynthConfig(), normals_refresh=10, adaptive_oversample=True)
+    # the synthesis' own rejection rules with fewer Adam steps (150, not 250: on the benchmark's objects as many
+    # candidates pass, with the same PD, SD and contact) and its speed options on; measured in
+    # reports/benchmarks.md, "grasp synthesis: grasps per second"
+    return replace(GraspSynthConfig(), n_steps=150, normals_refresh=10, adaptive_oversample=True)
 
 
 BANK_SYNTH = _bank_config()
