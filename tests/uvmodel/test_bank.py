@@ -67,6 +67,9 @@ def test_bank_format_round_trip_and_checks(tiny_bank, tmp_path):
     with pytest.raises(ValueError, match="hand_transl: expected shape \\(3, 3\\)"):
         read_bank(tmp_path / "short.npz")
     assert per_object_counts(5, ("a", "b", "c")) == {"a": 2, "b": 2, "c": 1}
+    # rows come objects in turn, so the first n of them are balanced (as `uvmodel synth` without a bank)
+    rows = {"object_id": np.array(list("aaabbc")), "split": np.array(["train"] * 5 + ["val"])}
+    assert list(bank_rows(rows, "")) == [0, 3, 5, 1, 4, 2] and list(bank_rows(rows, "train")) == [0, 3, 1, 4, 2]
 
 
 def test_a_tiny_bank_renders_the_same_bytes_in_one_process_and_in_two(tiny_bank, tmp_path):

@@ -112,11 +112,20 @@ def read_bank(path: str | Path) -> dict[str, np.ndarray]:
 
 
 def bank_rows(bank: dict[str, np.ndarray], split: str, objects: tuple[str, ...] = ()) -> np.ndarray:
-    """(M,) int64 rows of ``bank`` in ``split`` ("" = every row), of ``objects`` only when given, in bank order."""
+    """(M,) int64 rows of ``bank`` in ``split`` ("" = every row), of ``objects`` only when given: the objects in
+    turn (in order of first appearance), each object's rows in bank order, so any first n rows are balanced."""
     keep = np.ones(len(bank["object_id"]), bool) if not split else bank["split"] == split
     if objects:
         keep &= np.isin(bank["object_id"], list(objects))
-    return np.flatnonzero(keep).astype(np.int64)
+    rows = np.flatnonzero(keep)
+    ids = bank["object_id"][rows]
+    rank = np.zeros(len(rows), np.int64)  # position of each row among its object's rows
+    for oid in dict.fromkeys(ids.tolist()):
+        mine = ids == oid
+        rank[mine] = np.arange(int(mine.sum()))
+    first = {oid: i for i, oid in reversed(list(enumerate(ids.tolist())))}
+    order = np.lexsort((np.array([first[o] for o in ids.tolist()], np.int64), rank))
+    return rows[order].astype(np.int64)
 
 
 def bank_grasp(bank: dict[str, np.ndarray], row: int, layer, library, contact_m: float = 0.004,
