@@ -81,7 +81,8 @@ def plan_samples(config: SynthConfig, bank: dict | None = None) -> list[tuple[st
     with ``views`` K, samples K i .. K i + K - 1 show the same grasp from K cameras.
 
     With a ``bank`` (``uvmodel.data.bank.read_bank``): (object id, bank row), the rows of the config's split
-    (and objects) in bank order, sample K i .. K i + K - 1 showing row i (cycling when n asks for more)."""
+    (and objects) in ``bank_rows`` order (objects in turn), samples K i .. K i + K - 1 showing the i-th of them
+    (cycling when n asks for more)."""
     if bank is not None:
         from uvmodel.data.bank import bank_rows
 
