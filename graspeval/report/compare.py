@@ -16,6 +16,7 @@ from graspeval.report.rundir import METRIC_BY_KEY, METRICS, RunData
 __all__ = [
     "GATE_RULES",
     "sim_noise_of",
+    "paired_sim_noise",
     "with_sim_noise",
     "gate_line",
     "paired_differences",
@@ -212,7 +213,7 @@ def _differences(base: RunData, run: RunData) -> dict[str, Any]:
     return out
 
 
-def _sim_noise(result: Mapping[str, Any], metric: str, name: str) -> tuple[float, list[str]]:
+def paired_sim_noise(result: Mapping[str, Any], metric: str, name: str) -> tuple[float, list[str]]:
     """The simulation-noise half-width (95 %) to add to the paired interval of ``metric`` for run ``name``.
 
     For sd_cm: sqrt(a^2 + b^2) of the baseline's and the run's ``sd_noise_cm`` (replicated runs); a run
@@ -245,7 +246,7 @@ def _worsening_interval(result: Mapping[str, Any], gate: Gate, name: str, better
     ci = result["paired"].get(name, {}).get(gate.metric)
     if ci is None:
         return None
-    noise, unknown = _sim_noise(result, gate.metric, name)
+    noise, unknown = paired_sim_noise(result, gate.metric, name)
     wide = with_sim_noise(ci, noise)
     mean, low, high = wide["mean"], wide["low"], wide["high"]
     if better == "higher":

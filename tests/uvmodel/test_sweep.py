@@ -3,12 +3,14 @@ simulation, graspeval compare), a planted worse setting failing the gate (exit 1
 
 from __future__ import annotations
 
+import csv
 import json
 import os
 import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from tiny_maps import write_tiny_maps
@@ -83,6 +85,12 @@ def test_two_setting_sweep_gates_a_planted_worse_setting_and_resumes(tiny_inputs
     assert table[0].endswith("| baseline | baseline | baseline |") and "baseline" not in table[1]
     rows = (out / "summary.csv").read_text().splitlines()
     assert len(rows) == 3 and rows[0].startswith("setting,lr,refine_s,steps_mean")
+    # the SD difference's interval holds both runs' simulation noise (as the gates'), the others are compare's
+    with (out / "summary.csv").open() as fh:
+        worse = [r for r in csv.DictReader(fh) if r["setting"] == "lr=30"][0]
+    sd, noise = result["paired"]["lr=30"]["sd_cm"], np.hypot(*result["sd_noise"].values())
+    assert noise > 0 and float(worse["d_sd_cm_low"]) == pytest.approx(sd["mean"] - np.hypot(sd["mean"] - sd["low"], noise))
+    assert float(worse["d_pd_mm_low"]) == pytest.approx(paired["low"])
     assert (out / "compare" / "compare.html").is_file() and (out / "trajectories.png").stat().st_size > 5000
     # the same command again redoes nothing; a grown grid runs only its new setting. lr 1e4 explodes: the
     # setting is reported invalid (graspeval refuses its hands) and fails every gate, the sweep goes on

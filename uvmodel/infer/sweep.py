@@ -26,7 +26,7 @@ from rich.console import Console
 from graspeval.evaluate import EvaluateConfig, evaluate
 from graspeval.files import atomic_write_text, sha256_file
 from graspeval.io.schema import SchemaError
-from graspeval.report.compare import CompareConfig, compare_runs, gate_line, parse_gate
+from graspeval.report.compare import CompareConfig, compare_runs, gate_line, paired_sim_noise, parse_gate, with_sim_noise
 from graspeval.report.compare_report import write_compare
 from graspeval.report.rundir import load_run
 from uvmodel.infer.records import SD_REPLICATES, cast_option, changed_keys
@@ -230,6 +230,8 @@ def _write_summary(out: Path, ordered: list[Setting], result: dict) -> None:
         paired = result["paired"].get(s.label, {})
         for k in PAIRED_METRICS:
             ci = paired.get(k)
+            if ci is not None and k == "sd_cm":  # SD: the sampling interval widened by both runs' simulation noise
+                ci = with_sim_noise(ci, paired_sim_noise(result, k, s.label)[0])
             row[f"d_{k}"] = None if ci is None else ci["mean"]
             row[f"d_{k}_low"] = None if ci is None else ci["low"]
             row[f"d_{k}_high"] = None if ci is None else ci["high"]
@@ -253,7 +255,8 @@ def _write_summary(out: Path, ordered: list[Setting], result: dict) -> None:
     lines = [f"# uvmodel sweep: {len(ordered)} settings, baseline {ordered[0].label}", "",
              "Every setting refines the same RGB2UV maps; each is scored by `graspeval evaluate` and compared with "
              "the baseline by `graspeval compare` (compare/compare.md, compare/compare.html). Differences are "
-             "setting minus baseline with paired bootstrap 95 % intervals; `*` marks an interval that excludes 0.",
+             "setting minus baseline with paired bootstrap 95 % intervals (for SD widened in quadrature by both runs' "
+             "simulation noise, sd_noise_cm, as compare's gates); `*` marks an interval that excludes 0.",
              "", "| setting | refine s | steps mean / max | MPJPE cm | MPVPE cm | PD mm | SIV cm^3 | SD cm | "
              "contact IoU | dMPJPE cm | dPD mm | dSD cm |", "|" + "---|" * 13]
     for r in rows:
