@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["OBJECTS", "ROOT", "demo_samples", "sd_hook_cost", "write_grasp_file"]
+__all__ = ["OBJECTS", "ROOT", "cpu_ms", "demo_samples", "sd_hook_cost", "write_grasp_file"]
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -87,3 +87,12 @@ def sd_hook_cost(n: int, ks: tuple[int, ...]) -> dict[int, float]:
             sim(*scene)
         out[k] = 1000.0 * (time.process_time() - t0) / n
     return out
+
+
+def cpu_ms(fn, n: int) -> float:
+    """Mean CPU milliseconds of fn(i) over i < n (one warm-up call first)."""
+    fn(0)
+    start = time.process_time()
+    for i in range(n):
+        fn(i)
+    return 1000.0 * (time.process_time() - start) / n

@@ -24,18 +24,11 @@ from pathlib import Path
 
 import numpy as np
 
+from _common import cpu_ms
+
 ROOT = Path(__file__).resolve().parents[1]
 DEMO = ROOT / "assets" / "demo"
 SECTION = "graspeval evaluate: where the time goes"
-
-
-def _cpu_ms(fn, n: int) -> float:
-    """Mean CPU milliseconds of fn(i) over i < n (one warm-up call first)."""
-    fn(0)
-    start = time.process_time()
-    for i in range(n):
-        fn(i)
-    return 1000.0 * (time.process_time() - start) / n
 
 
 def sd_parts() -> dict[str, float]:
@@ -64,16 +57,16 @@ def sd_parts() -> dict[str, float]:
         oid = models[i].object_id
         return verts[i], faces, parts[oid], poses[i]
 
-    out = {"SD hook, all three runs": _cpu_ms(lambda i: sim(verts[i], faces, models[i], poses[i]), n)}
+    out = {"SD hook, all three runs": cpu_ms(lambda i: sim(verts[i], faces, models[i], poses[i]), n)}
     with PybulletSession(sim.config) as protocol, PybulletSession(convex) as convex_session:
-        out["pybullet protocol (concave hand)"] = _cpu_ms(lambda i: protocol.simulate(
+        out["pybullet protocol (concave hand)"] = cpu_ms(lambda i: protocol.simulate(
             *scene(i), object_key=models[i].object_id, object_com=com[models[i].object_id]), n)
-        out["pybullet convex hand"] = _cpu_ms(lambda i: convex_session.simulate(
+        out["pybullet convex hand"] = cpu_ms(lambda i: convex_session.simulate(
             *scene(i), object_key=models[i].object_id, object_com=com[models[i].object_id],
             hand_labels=sim.hand_labels), n)
-    out["MuJoCo (hulls, MJCF, compile, steps)"] = _cpu_ms(lambda i: simulate_mujoco(
+    out["MuJoCo (hulls, MJCF, compile, steps)"] = cpu_ms(lambda i: simulate_mujoco(
         *scene(i), convex, object_com=com[models[i].object_id], hand_labels=sim.hand_labels), n)
-    out["  hand hulls (in the SD hook made once for both convex-hand runs)"] = _cpu_ms(
+    out["  hand hulls (in the SD hook made once for both convex-hand runs)"] = cpu_ms(
         lambda i: hand_convex_parts(verts[i], faces, labels=sim.hand_labels), n)
     hulls = [hand_convex_parts(v, faces, labels=sim.hand_labels) for v in verts]
 
@@ -82,22 +75,22 @@ def sd_parts() -> dict[str, float]:
         return build_mjcf(hulls[i], parts[oid], object_com_model(parts[oid], com[oid]), poses[i], convex)
 
     xml = [mjcf(i) for i in range(n)]
-    out["  MJCF text"] = _cpu_ms(mjcf, n)
+    out["  MJCF text"] = cpu_ms(mjcf, n)
     import mujoco
 
-    out["  MuJoCo compile"] = _cpu_ms(lambda i: mujoco.MjModel.from_xml_string(xml[i]), n)
+    out["  MuJoCo compile"] = cpu_ms(lambda i: mujoco.MjModel.from_xml_string(xml[i]), n)
     compiled = [mujoco.MjModel.from_xml_string(x) for x in xml]
-    out["  MuJoCo steps"] = _cpu_ms(lambda i: step_model(compiled[i], convex), n)
+    out["  MuJoCo steps"] = cpu_ms(lambda i: step_model(compiled[i], convex), n)
 
     def spec(i):
         oid = models[i].object_id
         return build_spec(hulls[i], parts[oid], object_com_model(parts[oid], com[oid]), poses[i], convex).compile()
 
-    out["  MjSpec built and compiled (compile_scene: instead of MJCF text + compile)"] = _cpu_ms(spec, n)
+    out["  MjSpec built and compiled (compile_scene: instead of MJCF text + compile)"] = cpu_ms(spec, n)
     return out
 
 
-def job_cpu_ms() -> float:
+def jobcpu_ms() -> float:
     """CPU ms per demo sample of the job without simulation (PD, SIV, contact, accuracy), warm, one process."""
     from graspeval import evaluate as ev
     from graspeval.runner.jobs import WorkerSpec, run_job
@@ -109,7 +102,7 @@ def job_cpu_ms() -> float:
     spec = WorkerSpec(hand_faces=faces, hand_faces_closed=closed)
     for job in jobs:  # every object's geometry built once, as a long run's workers hold them
         run_job(spec, job)
-    return _cpu_ms(lambda i: run_job(spec, jobs[i]), len(jobs))
+    return cpu_ms(lambda i: run_job(spec, jobs[i]), len(jobs))
 
 
 def _tile(n: int, out: Path) -> None:
@@ -182,7 +175,7 @@ def main(argv=None) -> None:
     if args.parts_only:
         print("".join(f"| {k} | {v:.1f} |\n" for k, v in parts.items()))
         return
-    job = job_cpu_ms()
+    job = jobcpu_ms()
     _tile(args.n, args.out)
     exe = str(Path(sys.executable).parent / "graspeval")
     common = [args.out / "pred_medium.npz", "--gt", args.out / "gt.npz", "--workers", str(args.workers),

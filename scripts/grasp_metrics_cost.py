@@ -17,17 +17,10 @@ from pathlib import Path
 
 import numpy as np
 
+from _common import cpu_ms
+
 ROOT = Path(__file__).resolve().parents[1]
 DEMO = ROOT / "assets" / "demo"
-
-
-def _cpu_ms(fn, n: int) -> float:
-    """Mean CPU milliseconds of fn(i) over i < n (one warm-up call first)."""
-    fn(0)
-    start = time.process_time()
-    for i in range(n):
-        fn(i)
-    return 1000.0 * (time.process_time() - start) / n
 
 
 def main() -> None:
@@ -66,15 +59,15 @@ def main() -> None:
     q1_only = GraspSpec(extras=("q1",), hand_labels=labels)
     truth = GraspSpec(extras=("contact_truth",))
     rows = [
-        ("SD, pybullet protocol (1 run)", _cpu_ms(lambda i: sd_bullet(hv[i], faces, models[i][0], pose[i]), n)),
+        ("SD, pybullet protocol (1 run)", cpu_ms(lambda i: sd_bullet(hv[i], faces, models[i][0], pose[i]), n)),
         ("six directions, pybullet protocol (6 runs)",
-         _cpu_ms(lambda i: six_bullet(hv[i], faces, models[i][0], pose[i]), n)),
-        ("SD cross-check, MuJoCo + pybullet convex hand", _cpu_ms(lambda i: sd_mujoco(hv[i], faces, models[i][0], pose[i]), n)),
+         cpu_ms(lambda i: six_bullet(hv[i], faces, models[i][0], pose[i]), n)),
+        ("SD cross-check, MuJoCo + pybullet convex hand", cpu_ms(lambda i: sd_mujoco(hv[i], faces, models[i][0], pose[i]), n)),
         ("six directions, cross-check: pybullet convex hand x 6 + MuJoCo (1 compile, 6 steppings)",
-         _cpu_ms(lambda i: six_mujoco(hv[i], faces, models[i][0], pose[i]), n)),
-        ("Q1 + graspit measure", _cpu_ms(lambda i: grasp_metrics(q1, jobs[i], models[i][1], faces), n)),
-        ("Q1 alone", _cpu_ms(lambda i: grasp_metrics(q1_only, jobs[i], models[i][1], faces), n)),
-        ("contact P/R/F1 (4, 2 mm) + deviation", _cpu_ms(lambda i: grasp_metrics(truth, jobs[i], models[i][1], faces), n)),
+         cpu_ms(lambda i: six_mujoco(hv[i], faces, models[i][0], pose[i]), n)),
+        ("Q1 + graspit measure", cpu_ms(lambda i: grasp_metrics(q1, jobs[i], models[i][1], faces), n)),
+        ("Q1 alone", cpu_ms(lambda i: grasp_metrics(q1_only, jobs[i], models[i][1], faces), n)),
+        ("contact P/R/F1 (4, 2 mm) + deviation", cpu_ms(lambda i: grasp_metrics(truth, jobs[i], models[i][1], faces), n)),
     ]
     joints = 100.0 * pred["hand_joints"].astype(np.float64)
     start = time.process_time()
