@@ -39,6 +39,21 @@ def _geom(mesh: str, friction: float, config: SimConfig) -> str:
             f'margin="{mj.margin_m!r}" solref="{_floats(mj.solref)}" solimp="{_floats(mj.solimp)}"/>')
 
 
+def _frictions(config: SimConfig) -> tuple[float, float]:
+    """(hand, object) sliding friction of the MuJoCo geoms: ``config.mujoco.friction`` on both sides when set."""
+    mj = config.mujoco
+    if mj.friction is None:
+        return config.hand_friction, config.object_friction
+    return mj.friction, mj.friction
+
+
+def _cone(name: str):
+    """MuJoCo's enum of a ``MujocoConfig.cone`` (validated there)."""
+    import mujoco
+
+    return {"pyramidal": mujoco.mjtCone.mjCONE_PYRAMIDAL, "elliptic": mujoco.mjtCone.mjCONE_ELLIPTIC}[name]
+
+
 def build_mjcf(hand_parts: list[ConvexPart], object_parts: list[ConvexPart], object_com: np.ndarray,
                object_pose: np.ndarray, config: SimConfig = SimConfig()) -> str:
     """MJCF of one sample: static hand hulls in the world, the object a free body at its COM.
@@ -52,8 +67,7 @@ def build_mjcf(hand_parts: list[ConvexPart], object_parts: list[ConvexPart], obj
     mj = config.mujoco
     rot = object_pose[:3, :3]
     com_cam = rot @ object_com + object_pose[:3, 3]
-    hand_friction = config.hand_friction if mj.friction is None else mj.friction
-    object_friction = config.object_friction if mj.friction is None else mj.friction
+    hand_friction, object_friction = _frictions(config)
     assets, hand_geoms, object_geoms = [], [], []
     for i, part in enumerate(hand_parts):
         assets.append(f'<mesh name="h{i}" vertex="{_floats(part.vertices)}"/>')
@@ -79,7 +93,6 @@ def build_mjcf(hand_parts: list[ConvexPart], object_parts: list[ConvexPart], obj
     ])
 
 
-_CONES = ("pyramidal", "elliptic")
 _SOLIMP_TAIL = (0.5, 2.0)  # MuJoCo's defaults of solimp's last two numbers (the MJCF gives the first three)
 
 
@@ -94,18 +107,15 @@ def build_spec(hand_parts: list[ConvexPart], object_parts: list[ConvexPart], obj
     import mujoco
 
     mj = config.mujoco
-    if mj.cone not in _CONES:
-        raise ValueError(f"mujoco cone: expected one of {_CONES}, got {mj.cone!r}")
     rot = object_pose[:3, :3]
     com_cam = rot @ object_com + object_pose[:3, 3]
-    hand_friction = config.hand_friction if mj.friction is None else mj.friction
-    object_friction = config.object_friction if mj.friction is None else mj.friction
+    hand_friction, object_friction = _frictions(config)
     spec = mujoco.MjSpec()
     spec.compiler.usethread = False
     spec.option.timestep = config.time_step / mj.substeps
     spec.option.gravity = np.asarray(config.gravity_vector, dtype=np.float64)
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_EULER
-    spec.option.cone = {"pyramidal": mujoco.mjtCone.mjCONE_PYRAMIDAL, "elliptic": mujoco.mjtCone.mjCONE_ELLIPTIC}[mj.cone]
+    spec.option.cone = _cone(mj.cone)
     spec.option.impratio = mj.impratio
     solimp = [*(float(x) for x in mj.solimp), *_SOLIMP_TAIL[len(mj.solimp) - 3:]]
 
@@ -143,16 +153,13 @@ def configure_model(model, config: SimConfig = SimConfig()) -> None:
 
     A calibration compiles each scene once and re-parameterises it per candidate (geometry is untouched).
     """
-    import mujoco
-
     mj = config.mujoco
     model.opt.timestep = config.time_step / mj.substeps
     model.opt.gravity[:] = config.gravity_vector
-    model.opt.cone = {"pyramidal": mujoco.mjtCone.mjCONE_PYRAMIDAL, "elliptic": mujoco.mjtCone.mjCONE_ELLIPTIC}[mj.cone]
+    model.opt.cone = _cone(mj.cone)
     model.opt.impratio = mj.impratio
     hand = model.geom_bodyid == 0  # hand hulls are world geoms, the object's belong to its body
-    model.geom_friction[:, 0] = np.where(hand, config.hand_friction if mj.friction is None else mj.friction,
-                                         config.object_friction if mj.friction is None else mj.friction)
+    model.geom_friction[:, 0] = np.where(hand, *_frictions(config))
     model.geom_margin[:] = mj.margin_m
     model.geom_solref[:] = mj.solref
     model.geom_solimp[:, :3] = mj.solimp
@@ -181,8 +188,6 @@ def compile_scene(hand_verts: np.ndarray, hand_faces: np.ndarray, object_parts: 
                   hand_labels: np.ndarray | None = None, hand_parts: list[ConvexPart] | None = None):
     """The compiled ``mujoco.MjModel`` of one sample (arguments as ``simulate_mujoco``); MeshRejectedError when
     MuJoCo refuses a mesh or the hand has no solid part."""
-    import mujoco
-
     verts, faces, pose = check_sim_inputs(hand_verts, hand_faces, object_parts, object_pose)
     com = object_com_model(object_parts, object_com)
     hand = hand_convex_parts(verts, faces, labels=hand_labels) if hand_parts is None else hand_parts
