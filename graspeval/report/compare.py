@@ -10,6 +10,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from graspeval.physics.jitter import jitter_comparison
+from graspeval.physics.provenance import provenance_of
 from graspeval.report.bootstrap import paired_bootstrap_ci
 from graspeval.report.rundir import METRIC_BY_KEY, METRICS, RunData
 
@@ -330,7 +331,8 @@ def compare_runs(runs: Sequence[RunData], config: CompareConfig = CompareConfig(
         "schema": COMPARE_SCHEMA,
         "baseline": names[config.baseline],
         "runs": [{"name": n, "path": str(r.path.resolve()), "n_samples": r.metrics.get("n_samples"),
-                  "simulated": r.simulated, "metrics": {s.key: r.metrics.get(s.key) for s in METRICS}}
+                  "simulated": r.simulated, "metrics": {s.key: r.metrics.get(s.key) for s in METRICS},
+                  "sd_provenance": provenance_of(r.metrics) if r.simulated else None}
                  for n, r in zip(names, runs)],
         "directions": {s.key: s.better for s in METRICS},
         "units": {s.key: s.unit for s in METRICS},

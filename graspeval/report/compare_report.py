@@ -17,13 +17,34 @@ from graspeval.report.rundir import METRIC_BY_KEY, METRICS
 __all__ = ["build_compare_report", "pareto_axes", "write_compare"]
 
 
+def _sd_label(run: Mapping[str, Any]) -> str:
+    prov = run.get("sd_provenance")
+    if not prov:
+        return ""
+    return (f" (SD: protocol {prov['protocol']}, "
+            f"{'comparable' if prov['comparable_to_published'] else 'not comparable'} to published SD)")
+
+
+def _sd_key_label(result: Mapping[str, Any], key: str) -> str:
+    """' [protocol; (not) comparable to published]' for an SD key when every simulated run says the same."""
+    entries = {json.dumps(((r.get("sd_provenance") or {}).get("keys") or {}).get(key), sort_keys=True)
+               for r in result["runs"] if r.get("sd_provenance")}
+    if len(entries) != 1 or (entry := json.loads(entries.pop())) is None:
+        return ""
+    protocol = "cross-check" if key == "sd_mujoco_cm" else entry["protocol"]
+    return f" [{protocol}; {'' if entry['comparable_to_published'] else 'not '}comparable to published]"
+
+
 def _runs_block(result: Mapping[str, Any]) -> list[Block]:
     boot = result["bootstrap"]
     items = [f"{r['name']}{' (baseline)' if r['name'] == result['baseline'] else ''}: {r['path']}, "
-             f"{r['n_samples']} samples, {'simulated' if r['simulated'] else 'not simulated'}" for r in result["runs"]]
+             f"{r['n_samples']} samples, {'simulated' if r['simulated'] else 'not simulated'}{_sd_label(r)}"
+             for r in result["runs"]]
     items.append(f"paired differences: {boot['method']}; {boot['n_boot']} resamples, seed {boot['seed']}, "
                  f"{boot['level']:.0%} intervals")
     blocks: list[Block] = [Heading("Runs"), Bullets(tuple(items))]
+    statements = dict.fromkeys((r.get("sd_provenance") or {}).get("statement") for r in result["runs"])
+    blocks += [Paragraph(s, note=True) for s in statements if s]
     if result["mismatches"]:
         blocks += [Paragraph("Compared with --allow-mismatch although the runs differ:"),
                    Bullets(tuple(result["mismatches"]))]
@@ -75,7 +96,7 @@ def _metrics_block(result: Mapping[str, Any]) -> list[Block]:
     rows = []
     for key in _shown_metrics(result):
         spec = METRIC_BY_KEY[key]
-        cells = [spec.label, spec.unit or "ratio", f"{spec.better} is better", fmt_value(base_metrics.get(key), spec.fmt)]
+        cells = [spec.label + _sd_key_label(result, key), spec.unit or "ratio", f"{spec.better} is better", fmt_value(base_metrics.get(key), spec.fmt)]
         cells += [_change(result["differences"][n][key], spec.fmt) for n in others]
         rows.append(tuple(cells))
     return [Heading("Metrics"),

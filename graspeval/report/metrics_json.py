@@ -17,6 +17,7 @@ from graspeval.metrics.penetration import MODE_NOTES, PD_CONFIRM_TOL_M
 from graspeval.metrics.pose import auc_pck
 from graspeval.physics.crosscheck import crosscheck_summary
 from graspeval.physics.jitter import run_jitter_summary
+from graspeval.physics.provenance import sd_provenance
 from graspeval.report.grasp_summary import EXTRA_COLUMN_UNITS, grasp_summary
 
 __all__ = [
@@ -230,6 +231,7 @@ def write_metrics(out_dir: str | Path, results: Sequence[Any], object_ids: Mappi
         "n_sim_failed": sum(1 for m in ok if m.get("sim_error") is not None) + lost,
     }
     doc |= aggregate(ok, threshold)
+    doc["sd_provenance"] = sd_provenance(simulation)  # which protocol each SD is, comparable to published or not
     doc["sd_crosscheck"] = crosscheck_summary(
         [{"sample_id": r.sample_id, **r.metrics} for r in results if r.status == "ok"], threshold)
     doc["penetration_modes"] = penetration_modes(

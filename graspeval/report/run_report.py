@@ -9,6 +9,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from graspeval.assets.objects import ObjectLibrary
+from graspeval.physics.provenance import provenance_of
 from graspeval.report.crosscheck_section import (BENCHMARKS_PATH, calibrated_agreement, crosscheck_blocks, is_screening,
                                                  screening_note)
 from graspeval.report.html import write_html
@@ -127,12 +128,26 @@ def _summary(run: RunData) -> list[Block]:
     return [Bullets(tuple(lines))]
 
 
+def _label(key: str, provenance: Mapping[str, Any] | None) -> str:
+    """A metric's label; an SD's with its protocol and whether published SD compares with it."""
+    label = METRIC_BY_KEY[key].label
+    entry = (provenance or {}).get("keys", {}).get(key)
+    if entry is None:
+        return label
+    protocol = "cross-check" if key == "sd_mujoco_cm" else entry["protocol"]
+    return f"{label} [{protocol}; {'' if entry['comparable_to_published'] else 'not '}comparable to published]"
+
+
 def _headline(run: RunData) -> list[Block]:
     preset = resolve_preset((run.metrics.get("protocol") or {}).get("preset"))
-    rows = tuple((METRIC_BY_KEY[k].label, _cell(k, run), METRIC_BY_KEY[k].unit or "ratio") for k in preset.headline)
-    rest = tuple((s.label, _cell(s.key, run), s.unit or "ratio") for s in METRICS if s.key not in preset.headline
+    provenance = provenance_of(run.metrics)
+    rows = tuple((_label(k, provenance), _cell(k, run), METRIC_BY_KEY[k].unit or "ratio") for k in preset.headline)
+    rest = tuple((_label(s.key, provenance), _cell(s.key, run), s.unit or "ratio") for s in METRICS
+                 if s.key not in preset.headline
                  and not (s.key in OPTIONAL_METRICS and run.metrics.get(s.key) is None))  # not asked: not listed
     caption = "SD: mean ± standard deviation over samples. Dataset PD is the mean of per-sample maxima."
+    if provenance:
+        caption += " " + provenance["statement"]
     if preset.name != "default":
         caption = f"Preset {preset.name}: {preset.description}. " + caption
     return [Heading("Headline"),

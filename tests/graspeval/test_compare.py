@@ -194,3 +194,20 @@ def test_compare_needs_two_runs_and_run_folders(tmp_path):
     assert r.exit_code == 2 and "at least 2" in r.output
     r = _compare(base, tmp_path, "--out", tmp_path / "cmp")
     assert r.exit_code == 2 and "not a graspeval run folder" in r.output
+
+
+def test_each_run_says_which_sd_protocol_and_whether_comparable(tmp_path):
+    from graspeval.physics.simulator import SDSimulator
+
+    sims = {"obman": SDSimulator().protocol, "obman-exact": SDSimulator(protocol_name="obman-exact").protocol}
+    runs = {name: _run(tmp_path / name, [1.0, 2.0], sd_cm=[0.5, 1.5], protocol=PROTOCOL | {"simulation": sim})
+            for name, sim in sims.items()}
+    r = _compare(runs["obman"], runs["obman-exact"], "--out", tmp_path / "cmp", "--allow-mismatch")
+    assert r.exit_code == 0, r.output
+    doc = json.loads((tmp_path / "cmp" / "compare.json").read_text())
+    flags = {run["name"]: run["sd_provenance"]["comparable_to_published"] for run in doc["runs"]}
+    assert list(flags.values()) == [False, True]
+    md = (tmp_path / "cmp" / "compare.md").read_text()
+    assert "(SD: protocol obman, not comparable to published SD)" in md
+    assert "(SD: protocol obman-exact, comparable to published SD)" in md
+    assert "SD comes from protocol obman and is not comparable" in md and "SD comes from protocol obman-exact" in md

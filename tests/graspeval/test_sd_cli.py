@@ -45,6 +45,12 @@ def test_sd_writes_both_engines_and_the_protocol(pred, tmp_path):
     assert sim["name"] == "obman" and sim["mode"] == "protocol" and sim["n_steps"] == 35
     assert sim["hand_parts"] == "dominant skinning weight"
     assert sim["mujoco"] == SimConfig().mujoco.to_dict() and "mujoco_calibration" in sim
+    prov = doc["sd_provenance"]  # every SD says its protocol and whether published SD compares with it
+    assert prov["protocol"] == "obman" and prov["comparable_to_published"] is False
+    assert not any(v["comparable_to_published"] for v in prov["keys"].values())
+    report = (tmp_path / "report.md").read_text()
+    assert prov["statement"] in report and "SD (pybullet) [obman; not comparable to published]" in report
+    assert "SD (MuJoCo) [cross-check; not comparable to published]" in report
     cross = doc["sd_crosscheck"]
     assert cross["pairs"]["protocol_vs_mujoco"]["n"] == N
     assert cross["pairs"]["protocol_vs_mujoco"]["agreement_rate"] == doc["sd_engine_agreement"]

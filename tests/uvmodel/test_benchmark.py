@@ -182,6 +182,9 @@ def test_tiny_benchmark_writes_every_row_from_graspeval(tiny_run):
     assert compare["paired"]["handobject"]["pd_mm"]["mean"] == pytest.approx(doc["paired"]["rgb2uv-handobject"]["pd_mm"]["mean"])
     md = (out / "table.md").read_text()
     assert "paper, DexYCB" in md and "another dataset" in md and "Does the paper's pattern hold here?" in md
+    # the SD columns say which protocol they come from and that published SD does not compare with them
+    assert doc["sd_provenance"]["protocol"] == "obman" and doc["sd_provenance"]["comparable_to_published"] is False
+    assert "SD comes from protocol obman and is not comparable to published SD" in md
     assert str(out) not in md and str(Path.cwd()) not in md  # no machine paths in a committed table
     assert (out / "table.png").stat().st_size > 10_000
     csv_rows = (out / "table.csv").read_text().splitlines()

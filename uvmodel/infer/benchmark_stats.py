@@ -10,6 +10,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from graspeval.physics.mujoco_config import MUJOCO_CALIBRATION
+from graspeval.physics.provenance import provenance_of
 from graspeval.report.bootstrap import paired_bootstrap_ci
 from graspeval.report.compare import CompareConfig, compare_runs, paired_differences, sim_noise_of, with_sim_noise
 from graspeval.report.compare_report import write_compare
@@ -110,6 +111,8 @@ def build_table(out: Path, names: Sequence[str], config, models: Mapping[str, Pa
         "refine": config.refine, "fit": config.fit or "FitConfig defaults",
         "simulated": all(r.simulated for r in runs.values()),
         "protocol": runs["rgb2uv"].metrics.get("protocol", {}).get("simulation"),
+        # which protocol the SD columns come from and whether published SD compares with them
+        "sd_provenance": provenance_of(runs["rgb2uv"].metrics),
         "mujoco_calibration": {"n_heldout": cal.n_heldout, "engine_agreement": cal.engine_agreement,
                                "protocol_agreement": cal.protocol_agreement, "where": cal.where},
         "bootstrap": {"n_boot": config.n_boot, "seed": config.seed, "level": 0.95,

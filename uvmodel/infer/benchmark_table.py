@@ -10,6 +10,7 @@ from typing import Any, Mapping
 
 from graspeval.files import atomic_write_text
 from graspeval.paths import MODELS_DIR
+from graspeval.physics.provenance import sd_statement
 from uvmodel.infer.benchmark_stats import COLUMNS, PAPER_CONTACT_IOU, PAPER_KEYS, ROW_LABEL, pattern_checks
 
 __all__ = ["TABLE_NOTES", "read_notes", "write_table"]
@@ -83,6 +84,16 @@ def _replicates_sentence(doc: Mapping[str, Any]) -> str:
             "machine may give the other verdict (uvmodel.infer.benchmark_stats._robust).")
 
 
+def _sd_protocol(doc: Mapping[str, Any]) -> str:
+    return str((doc.get("protocol") or {}).get("name", "obman"))
+
+
+def _provenance_sentence(doc: Mapping[str, Any]) -> str:
+    """graspeval's one sentence on which protocol the SD columns come from and whether published SD compares."""
+    text = sd_statement(doc.get("protocol"), runs=False)  # the replicates have their own sentence
+    return "" if text is None else " " + text
+
+
 def write_table(out: Path, doc: dict[str, Any], notes_file: Path = TABLE_NOTES) -> None:
     """table.json, table.csv, table.md and table.png from ``build_table``'s document; the checks' ``reason``
     is the text of their note in ``notes_file``."""
@@ -121,11 +132,11 @@ def _markdown(doc: Mapping[str, Any]) -> str:
         + ", ".join(f"`{p}`" for p in doc["models"].values()) + ".",
         f"Hand+Object: `uvmodel refine` with `{doc['refine']}` (chosen on the validation split, reports/sweep); "
         f"Hand Only: its VAE's decode of z_0; MANO Fit: `uvmodel fit` ({doc['fit']}).", "",
-        "Every number is `graspeval evaluate`'s (SD: the `obman` pybullet protocol; SD MuJoCo: the cross-check on "
-        "convex hand parts), every interval graspeval's seeded paired bootstrap (95 %, "
+        f"Every number is `graspeval evaluate`'s (SD: the `{_sd_protocol(doc)}` pybullet protocol; SD MuJoCo: the "
+        "cross-check on convex hand parts), every interval graspeval's seeded paired bootstrap (95 %, "
         f"{doc['bootstrap']['n_boot']} resamples): [low, high] of the row's mean. The rows in *italics* are the "
         "paper's, **on DexYCB: another dataset** (real images, MANO hands), beside ours for the pattern, not for "
-        "the values." + _replicates_sentence(doc), "",
+        "the values." + _replicates_sentence(doc) + _provenance_sentence(doc), "",
         head, "|" + "---|" * (len(COLUMNS) + 2),
     ]
     for r in doc["rows"]:
