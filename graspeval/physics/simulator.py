@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 
 from graspeval.assets.hands import load_hand_model
+from graspeval.assets.objects import default_cache_dir
 from graspeval.geometry.decompose import DecompositionError
 from graspeval.physics.config import SimConfig, SimulationError
 from graspeval.physics.hand_parts import hand_convex_parts, labels_from_weights
@@ -193,7 +194,8 @@ class SDSimulator:
 
         def protocol_run(hv: np.ndarray, pose: np.ndarray):
             if self.protocol_name == "obman-exact":
-                return simulate_obman_exact(hv, hand_faces, model.vertices, model.faces, pose, self.config)
+                return simulate_obman_exact(hv, hand_faces, model.vertices, model.faces, pose, self.config,
+                                            cache_dir=self.cache_dir or default_cache_dir())
             return _session(self.config).simulate(hv, hand_faces, parts, pose, object_key=key, object_com=com,
                                                   hand_labels=labels)
 

@@ -97,6 +97,32 @@ def test_equals_the_reference_bit_for_bit():
         assert np.allclose(got.com_start, posed.mean(axis=0), rtol=0, atol=1e-15)
 
 
+def test_hull_cache_gives_the_reference_number_without_vhacd(tmp_path, monkeypatch):
+    from graspeval.physics import obman_exact
+
+    verts, faces, poses, models = _demo_like(1)
+    hv, pose, model = verts[0], poses[0], models[0]
+    posed = model.vertices @ pose[:3, :3].astype(np.float64).T + pose[:3, 3].astype(np.float64)
+    expected = _reference_sd(hv, faces, posed, model.faces)
+    first = simulate_obman_exact(hv, faces, model.vertices, model.faces, pose, cache_dir=tmp_path)
+    entries = list((tmp_path / "obman-exact").iterdir())
+    assert first.sd_m == expected and len(entries) == 1
+
+    def no_vhacd(*args, **kwargs):
+        raise AssertionError("V-HACD ran although its output was cached")
+
+    monkeypatch.setattr(obman_exact, "run_vhacd_file", no_vhacd)
+    assert simulate_obman_exact(hv, faces, model.vertices, model.faces, pose, cache_dir=tmp_path).sd_m == expected
+    # another pose of the same object is another input file: V-HACD runs for it
+    other = pose.copy()
+    other[:3, :3] = other[:3, :3] @ np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    with pytest.raises(AssertionError, match="V-HACD ran"):
+        simulate_obman_exact(hv, faces, model.vertices, model.faces, other, cache_dir=tmp_path)
+    monkeypatch.undo()
+    entries[0].write_bytes(b"damaged")  # a damaged entry is made again, the number unchanged
+    assert simulate_obman_exact(hv, faces, model.vertices, model.faces, pose, cache_dir=tmp_path).sd_m == expected
+
+
 def test_unsupported_box_falls_as_bullet_damps_it():
     box = trimesh.creation.box((0.03, 0.03, 0.03))
     plate_far = np.array([[1, 0.5, 0], [-1, 0.5, 1], [-1, 0.5, -1], [1, 0.6, 1]], np.float64)  # 0.5 m below
@@ -131,6 +157,8 @@ def test_sd_run_in_obman_exact_mode(tmp_path):
     sim = doc["protocol"]["simulation"]
     assert sim["name"] == "obman-exact" and "step for step" in sim["note"]
     assert "SD protocol obman-exact: obman_train" in (tmp_path / "run" / "report.md").read_text()
+    assert doc["sd_provenance"]["comparable_to_published"] is True
+    assert "is comparable to published SD" in (tmp_path / "run" / "report.md").read_text()
     assert doc["n_sim_failed"] == 0
     _, faces, _, models = _demo_like(1)
     lines = (tmp_path / "run" / "per_sample.csv").read_text().splitlines()
