@@ -68,8 +68,9 @@ def sd_statement(simulation: Mapping[str, Any] | None, runs: bool = True) -> str
         return None
     name = simulation.get("name", "custom")
     jitter = (simulation.get("jitter") or {}) if runs else {}
-    runs_text = (f" sd_cm is the mean of {int(jitter['k']) + 1} runs (the scene translated by sub-millimetre offsets); "
-            "sd_single_cm is the single unperturbed run the published protocol makes." if jitter.get("k") else "")
+    runs_text = (f" sd_cm is the mean of {int(jitter['k']) + 1} runs (the scene translated by sub-millimetre "
+                 "offsets); sd_single_cm is the single unperturbed run the published protocol makes."
+                 if jitter.get("k") else "")
     why = _why_not(simulation)
     if why is None:
         return (f"SD comes from protocol {name} (obman_train's simulation step for step, V-HACD on every pose) and "
