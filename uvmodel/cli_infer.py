@@ -75,6 +75,10 @@ def sweep(
     sd_replicates: int = SdReplicatesOpt,
     batch_size: int = typer.Option(32, "--batch-size", min=1), device: str = typer.Option("cpu", "--device"),
     n_boot: int = typer.Option(1000, "--n-boot", min=1, help="Bootstrap resamples of the comparison."),
+    select: bool = typer.Option(False, "--select", help="Also choose a setting by the selection rule (lowest PD "
+                                "among those whose MPJPE and SD are not worse than the z_0 decode beyond their "
+                                "intervals; uvmodel.infer.selection.RULE_TEXT) and write OUT/selection.json for "
+                                "`uvmodel benchmark --selection`. Run it on a validation split, never the test split."),
 ) -> None:
     """Compare latent-optimisation settings: refine per setting, `graspeval evaluate` each, `graspeval compare`."""
     from graspeval.io.schema import SchemaError
@@ -95,7 +99,7 @@ def sweep(
         result = run_sweep(vae, maps, data, gt, out, axes, baseline=base, gates=fail_on or (),
                            base=RefineConfig(region=region, max_steps=max_steps), workers=workers,
                            simulate=not no_sim, sd_replicates=sd_replicates, batch_size=batch_size, device=device,
-                           n_boot=n_boot,
+                           n_boot=n_boot, select=select,
                            log=lambda m: err.print(m, highlight=False, markup=False))
     except (SweepError, GateError, RunMismatchError, StoreMismatchError, CheckpointError, SchemaError,
             ValueError) as exc:
@@ -188,10 +192,15 @@ def benchmark(
                              "table.png; rows/, evals/, compare/."),
     extra: Optional[list[str]] = typer.Option(None, "--extra", help="NAME=FILE: a reference row (schema v1 "
                                               "predictions on the same samples). Repeatable."),
-    refine: str = typer.Option(None, "--refine", help="Hand+Object's `uvmodel refine` options, NAME=V,... "
-                               "(default: the table's setting, uvmodel.infer.benchmark.TABLE_REFINE)."),
-    fit: str = typer.Option("", "--fit", help="MANO Fit's options, NAME=V,... (adam_steps, lbfgs_steps, w_prior, "
-                            "...; default: `uvmodel fit`'s)."),
+    refine: Optional[str] = typer.Option(None, "--refine", help="Hand+Object's `uvmodel refine` options, NAME=V,... "
+                                         "(default: the --selection record's, else "
+                                         "uvmodel.infer.benchmark.TABLE_REFINE, which no record backs)."),
+    fit: Optional[str] = typer.Option(None, "--fit", help="MANO Fit's options, NAME=V,... (adam_steps, lbfgs_steps, "
+                                      "w_prior, ...; default: the --selection record's, else `uvmodel fit`'s)."),
+    selection: Optional[list[Path]] = typer.Option(None, "--selection", help="A selection record (`uvmodel sweep "
+                                                   "--select` writes OUT/selection.json): the settings it names are "
+                                                   "used and table.json records the split that chose each; refused "
+                                                   "when that split is (part of) --data. Repeatable."),
     n: Optional[int] = typer.Option(None, "--n", min=2, help="Only the first N samples of --data."),
     jobs: int = typer.Option(2, "--jobs", min=1, help="Steps run at once (processes)."),
     workers: int = typer.Option(2, "--workers", min=1, help="graspeval evaluate's processes (with --jobs 1)."),
@@ -213,7 +222,7 @@ def benchmark(
     from graspeval.io.schema import SchemaError
     from graspeval.report.compare import RunMismatchError
     from graspeval.runner.store import StoreMismatchError
-    from uvmodel.infer.benchmark import TABLE_REFINE, BenchmarkConfig, BenchmarkError, run_benchmark
+    from uvmodel.infer.benchmark import BenchmarkConfig, BenchmarkError, run_benchmark
     from uvmodel.checkpoint import CheckpointError
 
     if models is not None and not models.is_dir():
@@ -229,7 +238,7 @@ def benchmark(
             fail(f"--extra {item!r}: row {name!r} is given twice")
         pairs[name] = Path(path)
     try:
-        config = BenchmarkConfig(refine=TABLE_REFINE if refine is None else refine, fit=fit, n=n, jobs=jobs,
+        config = BenchmarkConfig(refine=refine, fit=fit, selection=tuple(str(p) for p in selection or ()), n=n, jobs=jobs,
                                  workers=workers, simulate=not no_sim, sd_replicates=sd_replicates,
                                  n_boot=n_boot, seed=seed,
                                  batch_size=batch_size, preset=preset, train=train,

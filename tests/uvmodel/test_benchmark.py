@@ -186,6 +186,15 @@ def test_tiny_benchmark_writes_every_row_from_graspeval(tiny_run):
     assert doc["sd_provenance"]["protocol"] == "obman" and doc["sd_provenance"]["comparable_to_published"] is False
     assert "SD comes from protocol obman and is not comparable to published SD" in md
     assert str(out) not in md and str(Path.cwd()) not in md  # no machine paths in a committed table
+    # no selection record: the table says which split chose nothing, and that the models saw the test samples
+    sel = doc["selection"]
+    assert sel["test_split"]["n_samples"] == 105 and "sample_hashes" not in sel["test_split"]
+    assert sel["settings"]["refine"] == {"value": config.refine, "chosen_on": None,
+                                         "source": "--refine on the command line"}
+    assert sel["settings"]["checkpoints"]["train_data_overlap"].startswith("both are (subsets of)")
+    assert "never used for training or for choosing a setting" not in md
+    assert "No setting of this table comes with a selection record" in md
+    assert "Its training split and the test split overlap: both are (subsets of)" in md
     assert (out / "table.png").stat().st_size > 10_000
     csv_rows = (out / "table.csv").read_text().splitlines()
     assert csv_rows[0].startswith("row,source,mpjpe_cm") and len(csv_rows) == 1 + 7 + 6

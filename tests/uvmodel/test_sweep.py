@@ -132,3 +132,37 @@ def test_cli_user_mistakes_exit_2_without_traceback(tiny_inputs, tmp_path):
         res = subprocess.run(base + extra, capture_output=True, text=True, env=env, cwd=REPO)
         assert res.returncode == 2 and message in res.stderr and "Traceback" not in res.stderr, res.stderr[-1500:]
     assert not (tmp_path / "s" / "settings").exists()  # nothing was refined
+
+
+def test_select_judges_every_setting_against_the_z0_decode_with_sd_and_writes_a_record(tiny_inputs, tmp_path):
+    """--select: the z_0 decode is added, each setting gets paired MPJPE and SD intervals against it (SD with both
+    runs' simulation noise), the planted worse setting is not chosen, and the record names the sweep's split, so
+    `uvmodel benchmark` refuses to score that split with it."""
+    from uvmodel.infer import benchmark
+    from uvmodel.infer.selection import RULE_NAME, read_selection
+
+    vae, maps, GT = tiny_inputs
+    out = tmp_path / "sel"
+    lines = []
+    result = run_sweep(vae, maps, DEMO, GT, out, parse_grid(["lr=1e-6,30"]), base=BASE, progress=False,
+                       log=lines.append, n_boot=200, sd_replicates=1, select=True)
+    assert any("the z_0 decode (max_steps=0)" in line and "added" in line for line in lines)
+    sel = result["selection"]
+    by = {c["label"]: c for c in sel["candidates"]}
+    assert set(by) == {"lr=1e-06", "lr=30", "max_steps=0"} and by["max_steps=0"]["d_mpjpe_cm"] is None
+    assert sel["rule"] == RULE_NAME and sel["criterion"] == ["pd_mm", "mpjpe_cm", "sd_cm"]
+    for label in ("lr=1e-06", "lr=30"):
+        assert by[label]["d_sd_cm"]["sim_noise"] > 0 and by[label]["d_mpjpe_cm"]["low"] <= by[label]["d_mpjpe_cm"]["high"]
+    chosen = min((c for c in sel["candidates"] if c["admissible"]), key=lambda c: (c["pd_mm"], c["mpjpe_cm"]))
+    assert sel["label"] == chosen["label"] != "lr=30" and sum(c["chosen"] for c in sel["candidates"]) == 1
+    assert by["lr=30"]["pd_mm"] > by["max_steps=0"]["pd_mm"]
+    # the value is `uvmodel benchmark --refine`'s text of the whole chosen setting (the sweep's base included)
+    assert benchmark.parse_options(sel["value"], RefineConfig, "--refine") == RefineConfig(**sel["config"])
+    assert RefineConfig(**sel["config"]).region == "all"
+    record = read_selection([out / "selection.json"])["refine"]
+    assert record["chosen_on"]["n_samples"] == 4 and record["chosen_on"]["data"] == str(DEMO.resolve())
+    assert "Selection (lowest-pd-no-worse-than-z0" in (out / "summary.md").read_text()
+    # chosen on (part of) the demo split: a benchmark of the demo split with this record is refused
+    with pytest.raises(benchmark.BenchmarkError, match="the same folder"):
+        benchmark.run_benchmark(DEMO, Path("assets/models"), tmp_path / "bench",
+                                benchmark.BenchmarkConfig(selection=(str(out / "selection.json"),)))

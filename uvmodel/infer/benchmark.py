@@ -10,13 +10,18 @@ beside them, ``benchmark_table.TABLE_NOTES``).
 
 Folder layout (``out``)::
 
-    benchmark.json        inputs (checkpoints, ground truth, with sha256), settings, timings
+    benchmark.json        inputs (checkpoints, ground truth, selection records, with sha256), settings, timings
     data/                 only with --n: the first N samples of --data (index.json, gt.npz)
     train/<kind>/         only with --train: the training runs (and the RGB2UV maps the VAEs train on)
     rows/<row>/pred.npz   each method's schema v1 predictions (with the method's own record beside)
     evals/<row>/          each row's graspeval run folder (metrics.json, per_sample.csv, report.html)
     compare/              graspeval compare of every row against RGB2UV (compare.md, compare.html)
     table.md, table.json, table.csv, table.png
+
+Settings come from selection records (``--selection``, ``uvmodel.infer.selection``): each names the split that
+chose a setting and the rule; the run is refused when a record's split is (part of) the test split, and
+table.json's "selection" says, for every setting (refine, fit, checkpoints), which split chose it, or that none
+is recorded.
 
 Resumable: a finished step (a row's predictions, an evaluation, a training) is kept, an unfinished one is
 redone (an evaluation resumes from its own store); a folder made from other inputs or settings is refused.
@@ -44,20 +49,22 @@ from graspeval.evaluate import EvaluateConfig, evaluate
 from graspeval.files import atomic_write_text, sha256_file
 from graspeval.io.schema import read_hand_set, write_hand_set
 from graspeval.runner.pool import Task, TaskOutcome, run_tasks
-from uvmodel.infer.benchmark_stats import BENCHMARK_FORMAT, ROW_LABEL, ROWS, build_table
+from uvmodel.infer.benchmark_stats import BENCHMARK_FORMAT, ROW_LABEL, ROWS, SELECTABLE, build_table
 from uvmodel.infer.benchmark_table import write_table
 from uvmodel.infer.fit import FitConfig, run_fit
 from uvmodel.infer.predict import run_predict
 from uvmodel.infer.records import SD_REPLICATES, cast_option, changed_keys
 from uvmodel.infer.refine import RefineConfig, run_refine
+from uvmodel.infer.selection import SelectionError, read_selection, refuse_test_split, split_fingerprint, split_overlap
 from uvmodel.train import commands
 
 __all__ = ["BenchmarkConfig", "BenchmarkError", "TABLE_REFINE", "find_models", "parse_options", "run_benchmark"]
 
 MODEL_KINDS = ("rgb2uv", "manocnn", "graspvae", "handonly")
 ERR_STEP_DIED = "{step}: its worker process died ({how}); rerun the same command to resume (finished steps are kept)"
-# The refinement setting of the table: chosen on the validation split by lowest PD (reports/sweep/README.md, which
-# also measures the paper's own lr 1e-6).
+# The refinement of the table when no selection record names one. Not a valid selection: its lr and max_steps were
+# chosen on the demo split (the test split of `make demo`), only its w_kl on the validation split
+# (reports/sweep/README.md); the table says that no record names the split that chose it.
 TABLE_REFINE = "lr=1e-2,max_steps=100,region=proximity,w_kl=1e-4"
 
 
@@ -69,8 +76,11 @@ class BenchmarkError(ValueError):
 class BenchmarkConfig:
     """Options of a benchmark run.
 
-    refine: ``uvmodel refine`` options of Hand+Object (``RefineConfig`` fields, "name=value,..."); Hand Only
-        decodes z_0 (its VAE has no object to optimise against). fit: ``uvmodel fit`` options (``FitConfig``).
+    refine: ``uvmodel refine`` options of Hand+Object (``RefineConfig`` fields, "name=value,..."); None: the
+        selection record's, else TABLE_REFINE. Hand Only decodes z_0 (its VAE has no object to optimise against).
+        fit: ``uvmodel fit`` options (``FitConfig``); None: the selection record's, else FitConfig's defaults.
+    selection: selection records (``uvmodel.infer.selection``; `uvmodel sweep --select` writes one): the settings
+        they name are used, and recorded with the split that chose them; one chosen on the test split is refused.
     n: only the first n samples of the data (None: all). jobs: steps run at once (worker processes; 1: one after
         another in this process).
     workers: graspeval evaluate's processes per evaluation when jobs is 1. simulate: SD and the cross-check.
@@ -81,8 +91,9 @@ class BenchmarkConfig:
         ``epochs`` overrides the preset's.
     """
 
-    refine: str = TABLE_REFINE
-    fit: str = ""
+    refine: str | None = None
+    fit: str | None = None
+    selection: tuple[str, ...] = ()
     n: int | None = None
     jobs: int = 2
     workers: int = 2
@@ -363,10 +374,76 @@ def _record(data: Path, gt: Path, models: dict[str, Path] | None, extra: Mapping
             config: BenchmarkConfig) -> dict[str, Any]:
     doc = {"format": BENCHMARK_FORMAT, "data": str(data.resolve()), "gt_sha256": sha256_file(gt),
            "extra": {k: sha256_file(v) for k, v in extra.items()},
-           "settings": {k: v for k, v in asdict(config).items() if k not in ("jobs", "workers")}}
+           "settings": {k: v for k, v in asdict(config).items() if k not in ("jobs", "workers", "selection")},
+           "selection": {p: sha256_file(p) for p in config.selection}}
     if models is not None:
         doc["models"] = {k: sha256_file(p) for k, p in models.items()}
     return doc
+
+
+def _resolve(config: BenchmarkConfig, data: Path, gt: Path, models: Mapping[str, Path],
+             trained: bool) -> tuple[BenchmarkConfig, dict[str, Any]]:
+    """The run's settings, those the selection records name put in, and table.json's "selection" document (the
+    test split's fingerprint; per setting its value and the split that chose it, or its source when none did).
+
+    Refused (BenchmarkError): a record chosen on (part of) the test split, a setting no benchmark option takes, a
+    --refine or --fit that differs from the record's, checkpoints other than the ones a record chose.
+    """
+    try:
+        chosen = read_selection(config.selection)
+        test = split_fingerprint(data, gt)
+        refuse_test_split(chosen, test)
+    except SelectionError as exc:
+        raise BenchmarkError(str(exc)) from None
+    unknown = sorted(set(chosen) - set(SELECTABLE))
+    if unknown:
+        raise BenchmarkError(f"--selection {chosen[unknown[0]]['file']}: setting {unknown[0]!r} is not one the "
+                             f"benchmark takes (expected {', '.join(SELECTABLE)})")
+    settings: dict[str, dict[str, Any]] = {}
+    values = {}
+    for name, cls, default, source in (("refine", RefineConfig, TABLE_REFINE, "uvmodel benchmark's default (TABLE_REFINE)"),
+                                       ("fit", FitConfig, "", "uvmodel fit's defaults")):
+        given = getattr(config, name)
+        if name in chosen:
+            entry = chosen[name]
+            picked = str(entry["value"])
+            parse_options(picked, cls, f"--selection {entry['file']}: {name}")
+            if given is not None and parse_options(given, cls, f"--{name}") != parse_options(picked, cls, name):
+                raise BenchmarkError(f"--{name} {given!r}: the selection record {entry['file']} chose {picked!r} on "
+                                     f"{entry['chosen_on']['data']}; give one or the other")
+            values[name] = picked
+            settings[name] = _chosen_entry(entry, picked)
+        else:
+            values[name] = default if given is None else given
+            settings[name] = {"value": values[name], "chosen_on": None,
+                              "source": source if given is None else f"--{name} on the command line"}
+    if "checkpoints" in chosen:
+        entry = chosen["checkpoints"]
+        want = entry["value"] if isinstance(entry["value"], dict) else {}
+        got = {k: sha256_file(p) for k, p in models.items()} if not trained else {}
+        wrong = sorted(k for k in want if got.get(k) != want[k])
+        if trained or not want or wrong:
+            raise BenchmarkError(f"--selection {entry['file']}: its checkpoints ({', '.join(sorted(want)) or 'none'}, "
+                                 "by sha256) are not the ones this run uses"
+                                 + (f" ({', '.join(wrong)} differ)" if wrong and not trained else " (--train)"))
+        settings["checkpoints"] = _chosen_entry(entry, want)
+    else:
+        source = "trained by this run, --train" if trained else "--models"
+        settings["checkpoints"] = {"value": {k: str(p) for k, p in models.items()}, "chosen_on": None,
+                                   "source": source}
+    if trained:  # the training splits are not chosen settings, but the table says whether they share samples
+        for name, folder in (("train_data", config.train_data), ("val_data", config.val_data)):
+            if folder and (Path(folder) / "gt.npz").is_file():
+                why = split_overlap(split_fingerprint(Path(folder), Path(folder) / "gt.npz"), test)
+                settings["checkpoints"][f"{name}_overlap"] = why
+    doc = {"test_split": test, "records": list(config.selection), "settings": settings}
+    return replace(config, **values), doc
+
+
+def _chosen_entry(entry: Mapping[str, Any], value: Any) -> dict[str, Any]:
+    """A selection record's entry as table.json keeps it (the candidates stay in the record)."""
+    keep = ("chosen_on", "rule", "rule_text", "criterion", "sd", "reference", "file")
+    return {"value": value, **{k: entry[k] for k in keep if k in entry}}
 
 
 def run_benchmark(data: Path, models_dir: Path | None, out: Path, config: BenchmarkConfig = BenchmarkConfig(), *,
@@ -381,8 +458,9 @@ def run_benchmark(data: Path, models_dir: Path | None, out: Path, config: Benchm
     if not (data / "index.json").is_file() or not gt.is_file():
         raise BenchmarkError(f"--data: {data} is not a test split (expected index.json and gt.npz, as "
                              "`uvmodel synth` writes them)")
-    parse_options(config.refine, RefineConfig, "--refine")  # a malformed option fails before any work
-    parse_options(config.fit, FitConfig, "--fit")
+    for given, cls, where in ((config.refine, RefineConfig, "--refine"), (config.fit, FitConfig, "--fit")):
+        if given is not None:  # a malformed option fails before any work
+            parse_options(given, cls, where)
     clash = [k for k in extra if k in ROW_LABEL or not k.replace("_", "").replace("-", "").isalnum()]
     if clash:
         raise BenchmarkError(f"--extra: row names must be new (not {', '.join(ROW_LABEL)}) and plain "
@@ -405,6 +483,7 @@ def run_benchmark(data: Path, models_dir: Path | None, out: Path, config: Benchm
         record_models = models
     if config.n is not None and config.n < 2:
         raise BenchmarkError(f"--n: expected at least 2 samples (the intervals need pairs), got {config.n}")
+    config, selection = _resolve(config, data, gt, models, config.train)
 
     out.mkdir(parents=True, exist_ok=True)
     record = _record(data, gt, record_models, extra, config)
@@ -427,6 +506,6 @@ def run_benchmark(data: Path, models_dir: Path | None, out: Path, config: Benchm
         timings["wall (last run)"] = round(time.perf_counter() - t0, 1)
     atomic_write_text(path, json.dumps({**record, "seconds": timings}, indent=1) + "\n")
     names = [r.key for r in ROWS] + list(extra)
-    doc = build_table(out, names, config, models, data)
+    doc = build_table(out, names, config, models, data, selection)
     write_table(out, doc)  # no timings in the table: the same inputs give the same files (benchmark.json has them)
     return {**doc, "seconds": timings}

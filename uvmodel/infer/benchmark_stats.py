@@ -15,9 +15,10 @@ from graspeval.report.bootstrap import paired_bootstrap_ci
 from graspeval.report.compare import CompareConfig, compare_runs, paired_differences, sim_noise_of, with_sim_noise
 from graspeval.report.compare_report import write_compare
 from graspeval.report.rundir import METRIC_BY_KEY, load_run
+from uvmodel.infer.selection import shown_split
 
 __all__ = ["BENCHMARK_FORMAT", "COLUMNS", "PAPER_CONTACT_IOU", "PAPER_DEXYCB", "PAPER_KEYS", "PATTERN_PAIRS", "ROWS",
-           "ROW_LABEL", "Row", "build_table", "pattern_checks"]
+           "ROW_LABEL", "Row", "SELECTABLE", "build_table", "pattern_checks"]
 
 BENCHMARK_FORMAT = "uvmodel-benchmark/1"
 
@@ -60,6 +61,8 @@ PAPER_DEXYCB: dict[str, tuple[float, float, float, float, float]] = {
     "handonly": (1.09, 1.02, 6.44, 9.32, 2.98),
     "handobject": (1.29, 1.27, 5.05, 7.11, 2.64),
 }
+# The settings of the table a selection record may choose (uvmodel.infer.selection), with their words in the table.
+SELECTABLE = {"refine": "Hand+Object's refinement", "fit": "MANO Fit's options", "checkpoints": "the checkpoints"}
 PAPER_CONTACT_IOU = 0.72  # RGB2UV's predicted contact masks on DexYCB (PAPER.md)
 
 
@@ -71,10 +74,12 @@ def _mean_ci(values: Mapping[str, float], n_boot: int, seed: int) -> dict[str, A
 
 
 def build_table(out: Path, names: Sequence[str], config, models: Mapping[str, Path],
-                config_data: Path) -> dict[str, Any]:
+                config_data: Path, selection: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """Load every row's evaluation, run graspeval compare (baseline RGB2UV), collect values and intervals.
 
-    config: the run's ``BenchmarkConfig`` (its n_boot, seed, n, refine and fit are read).
+    config: the run's ``BenchmarkConfig`` (its n_boot, seed, n, refine and fit are read). selection: which split
+    chose each setting (``uvmodel.infer.benchmark._resolve``'s document, machine paths in it; shown here as the
+    table shows paths).
     """
     runs = {name: load_run(out / "evals" / name) for name in names}
     order = ["rgb2uv"] + [n for n in names if n != "rgb2uv"]
@@ -119,7 +124,25 @@ def build_table(out: Path, names: Sequence[str], config, models: Mapping[str, Pa
                       "method": "graspeval.report.bootstrap.paired_bootstrap_ci: row values for a row's interval, "
                                 "per-sample differences (paired by sample_id) for a difference"},
         "rows": rows, "paired": pairs, "compare_baseline": "rgb2uv",
+        "selection": None if selection is None else _shown_selection(out, selection),
     }
+
+
+def _shown_selection(out: Path, selection: Mapping[str, Any]) -> dict[str, Any]:
+    """The selection document with the splits' and checkpoints' paths as the table shows paths."""
+    shown = lambda p: _shown_path(out, Path(p))  # noqa: E731
+    settings = {}
+    for name, entry in selection["settings"].items():
+        e = dict(entry)
+        if e.get("chosen_on") is not None:
+            e["chosen_on"] = shown_split(e["chosen_on"], shown)
+        if "file" in e:
+            e["file"] = shown(e["file"])
+        if name == "checkpoints" and isinstance(e["value"], dict) and e.get("chosen_on") is None:
+            e["value"] = {k: shown(v) for k, v in e["value"].items()}
+        settings[name] = e
+    return {"test_split": shown_split(selection["test_split"], shown),
+            "records": [shown(p) for p in selection["records"]], "settings": settings}
 
 
 def _shown_path(out: Path, path: Path) -> str:

@@ -11,7 +11,7 @@ from typing import Any, Mapping
 from graspeval.files import atomic_write_text
 from graspeval.paths import MODELS_DIR
 from graspeval.physics.provenance import sd_statement
-from uvmodel.infer.benchmark_stats import COLUMNS, PAPER_CONTACT_IOU, PAPER_KEYS, ROW_LABEL, pattern_checks
+from uvmodel.infer.benchmark_stats import COLUMNS, PAPER_CONTACT_IOU, PAPER_KEYS, ROW_LABEL, SELECTABLE, pattern_checks
 
 __all__ = ["TABLE_NOTES", "read_notes", "write_table"]
 
@@ -128,10 +128,9 @@ def _markdown(doc: Mapping[str, Any]) -> str:
     lines = [
         "# Table 1 on our benchmark (`uvmodel benchmark`)", "",
         f"Test split: `{doc['data']}`{doc['subset']} ({n} synthetic images of the bundled open hand holding the 21 YCB objects "
-        "of DexYCB; never used for training or for choosing a setting). Checkpoints: "
-        + ", ".join(f"`{p}`" for p in doc["models"].values()) + ".",
-        f"Hand+Object: `uvmodel refine` with `{doc['refine']}` (chosen on the validation split, reports/sweep); "
-        f"Hand Only: its VAE's decode of z_0; MANO Fit: `uvmodel fit` ({doc['fit']}).", "",
+        "of DexYCB). Checkpoints: " + ", ".join(f"`{p}`" for p in doc["models"].values()) + ".",
+        f"Hand+Object: `uvmodel refine` with `{doc['refine']}`; Hand Only: its VAE's decode of z_0; MANO Fit: "
+        f"`uvmodel fit` ({doc['fit']}).", "", *_selection_lines(doc.get("selection")),
         f"Every number is `graspeval evaluate`'s (SD: the `{_sd_protocol(doc)}` pybullet protocol; SD MuJoCo: the "
         "cross-check on convex hand parts), every interval graspeval's seeded paired bootstrap (95 %, "
         f"{doc['bootstrap']['n_boot']} resamples): [low, high] of the row's mean. The rows in *italics* are the "
@@ -223,6 +222,42 @@ def _markdown(doc: Mapping[str, Any]) -> str:
         "benchmark's folder, not committed).", "",
     ]
     return "\n".join(lines)
+
+
+def _setting_value(value: Any) -> str:
+    if isinstance(value, Mapping):
+        return ", ".join(f"{k} `{v[:12] if len(str(v)) == 64 else v}`" for k, v in value.items())
+    return f"`{value}`" if value else "the defaults"
+
+
+def _selection_lines(selection: Mapping[str, Any] | None) -> list[str]:
+    """Which split chose each setting, from the selection records (table.json's "selection"), never asserted."""
+    if selection is None:
+        return []
+    test = selection["test_split"]
+    lines = ["How the settings were chosen (table.json's `selection`; `uvmodel benchmark` refuses a selection record "
+             f"whose split shares its folder, its ground truth or any sample with the scored data, `{test['data']}`: "
+             f"{test['n_samples']} samples, ground truth sha256 {test['gt_sha256'][:12]}):", ""]
+    for name, entry in selection["settings"].items():
+        words = SELECTABLE.get(name, name)
+        split = entry.get("chosen_on")
+        if split is not None:
+            text = (f"- {words}: {_setting_value(entry['value'])}, chosen on `{split['data']}` ({split['n_samples']} "
+                    f"samples, ground truth sha256 {split['gt_sha256'][:12]}) by the rule {entry.get('rule', '?')}")
+            text += f": {entry['rule_text']}" if entry.get("rule_text") else ""
+            text += f" (criterion: {', '.join(entry['criterion'])}; {entry['sd']})" if entry.get("criterion") else ""
+            text += f"; record `{entry['file']}`." if entry.get("file") else "."
+        else:
+            text = (f"- {words}: {_setting_value(entry['value'])} ({entry.get('source', 'given')}); no selection "
+                    "record names the split that chose it.")
+        for key, split_name in (("train_data_overlap", "training"), ("val_data_overlap", "validation")):
+            if entry.get(key):
+                text += f" Its {split_name} split and the test split overlap: {entry[key]}."
+        lines.append(text)
+    if not any(e.get("chosen_on") for e in selection["settings"].values()):
+        lines.append("- No setting of this table comes with a selection record (`--selection`): which split chose "
+                     "them is not recorded, and nothing here shows that the test split did not.")
+    return lines + [""]
 
 
 def _plot(path: Path, doc: Mapping[str, Any]) -> None:

@@ -1,14 +1,15 @@
 """The input records of resumable command folders (`uvmodel sweep`'s sweep.json, `uvmodel benchmark`'s
-benchmark.json), compared key by key with a rerun's, and the options they hold, parsed."""
+benchmark.json), compared key by key with a rerun's, and the options they hold, parsed and written back."""
 
 from __future__ import annotations
 
 import json
 import math
+from dataclasses import fields
 from pathlib import Path
 from typing import Any, Mapping
 
-__all__ = ["SD_REPLICATES", "cast_option", "changed_keys"]
+__all__ = ["SD_REPLICATES", "cast_option", "changed_keys", "options_text"]
 
 # Replicates of SD per sample in the table's evaluations and in sweeps: on the demo split's predictions, single
 # runs leave a 95 % simulation-noise half-width of 0.08-0.27 cm on a row's mean SD (105 samples); K = 4 brings
@@ -34,3 +35,15 @@ def cast_option(kind: type, name: str, text: str, where: str) -> Any:
     if isinstance(value, float) and not math.isfinite(value):
         raise ValueError(f"{where}: {name}={text!r} is not finite")
     return value
+
+
+def options_text(options: Any) -> str:
+    """A frozen options dataclass as ``"name=value,..."``: the fields that differ from the class's defaults, in
+    field order (floats by repr, so the text parses back to the same value); "" when all are defaults."""
+    defaults = type(options)()
+    parts = []
+    for f in fields(options):
+        value = getattr(options, f.name)
+        if value != getattr(defaults, f.name):
+            parts.append(f"{f.name}={value!r}" if isinstance(value, float) else f"{f.name}={value}")
+    return ",".join(parts)

@@ -8,6 +8,9 @@ Folder layout (``out``)::
     settings/<slug>/      refined.npz, refine.json, trajectories.csv, eval/ (a graspeval run folder)
     compare/              compare.md, compare.html, compare.json (graspeval compare, baseline first)
     summary.md, summary.csv, trajectories.png
+    selection.json        only with ``select``: the setting chosen by ``uvmodel.infer.selection.RULE_TEXT`` against
+                          the z_0 decode (added as the setting max_steps=0 when the grid has none), on this sweep's
+                          split, with every candidate's intervals (a selection record for `uvmodel benchmark`)
 """
 
 from __future__ import annotations
@@ -26,11 +29,14 @@ from rich.console import Console
 from graspeval.evaluate import EvaluateConfig, evaluate
 from graspeval.files import atomic_write_text, sha256_file
 from graspeval.io.schema import SchemaError
-from graspeval.report.compare import CompareConfig, compare_runs, gate_line, paired_sim_noise, parse_gate, with_sim_noise
+from graspeval.report.compare import (CompareConfig, compare_runs, gate_line, paired_differences, paired_sim_noise,
+                                     parse_gate, sim_noise_of, with_sim_noise)
 from graspeval.report.compare_report import write_compare
 from graspeval.report.rundir import load_run
-from uvmodel.infer.records import SD_REPLICATES, cast_option, changed_keys
+from uvmodel.infer.records import SD_REPLICATES, cast_option, changed_keys, options_text
 from uvmodel.infer.refine import RefineConfig, run_refine
+from uvmodel.infer.selection import (RULE_NAME, RULE_TEXT, SELECTION_FILE, Candidate, SelectionError, apply_rule,
+                                     split_fingerprint, write_selection)
 
 __all__ = ["SWEEP_FORMAT", "SweepError", "Setting", "parse_grid", "parse_setting", "run_sweep", "settings_of"]
 
@@ -148,12 +154,15 @@ def run_sweep(vae: Path, maps: Path, data: Path, gt: Path, out: Path, grid: list
               baseline: Setting | None = None, gates: Sequence[str] = (), base: RefineConfig = RefineConfig(),
               workers: int = 1, simulate: bool = True, sd_replicates: int = SD_REPLICATES, batch_size: int = 32,
               device: str = "cpu",
-              progress: bool = True, log: Callable[[str], None] = print, n_boot: int = 1000) -> dict:
+              progress: bool = True, log: Callable[[str], None] = print, n_boot: int = 1000,
+              select: bool = False) -> dict:
     """Refine, evaluate and compare every setting of ``grid``; returns the compare document (gates included).
 
     The baseline (default: ``base``'s values on the grid's axes, the paper's) is added to the settings when
     the grid does not hold it. A sweep folder made from other inputs is refused (SweepError), so a rerun of
-    the same command only does the settings not finished.
+    the same command only does the settings not finished. ``select``: also choose a setting by
+    ``uvmodel.infer.selection.RULE_TEXT`` (the z_0 decode, max_steps=0, is added when no setting is one) and write
+    selection.json; the document then holds it under "selection".
     """
     parsed_gates = tuple(parse_gate(g) for g in gates)  # a malformed gate fails before any work
     settings = settings_of(grid)
@@ -161,6 +170,11 @@ def run_sweep(vae: Path, maps: Path, data: Path, gt: Path, out: Path, grid: list
     if baseline not in settings:
         settings.insert(0, baseline)
         log(f"baseline {baseline.label} is not in the grid: added")
+    z0 = next((s for s in settings if s.config(base).max_steps == 0), None) if select else None
+    if select and z0 is None:
+        z0 = Setting((("max_steps", 0),))
+        settings.append(z0)
+        log(f"the z_0 decode ({z0.label}), the selection rule's reference, is not in the grid: added")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     record = _inputs_record(vae, maps, data, gt, base, simulate, sd_replicates)
@@ -213,9 +227,51 @@ def run_sweep(vae: Path, maps: Path, data: Path, gt: Path, out: Path, grid: list
     result["gates"] = list(result["gates"]) + [
         {"rule": g.rule, "run": label, "metric": g.metric, "failed": True, "invalid": problem}
         for g in parsed_gates for label, problem in invalid.items()]
+    if select:
+        if z0.label in invalid:
+            raise SweepError(f"--select: the z_0 decode's hands are invalid ({invalid[z0.label]}); nothing to judge "
+                             "the settings against")
+        result["selection"] = _select(out, ordered, runs, z0, base, data, gt, simulate, sd_replicates, n_boot, vae)
+        log(f"selection ({RULE_NAME}): {result['selection']['label']}; wrote {out / SELECTION_FILE}")
     _write_summary(out, ordered, result)
     _plot_trajectories(out, ordered)
     return result
+
+
+def _select(out: Path, ordered: list[Setting], runs: list, z0: Setting, base: RefineConfig, data: Path, gt: Path,
+            simulate: bool, sd_replicates: int, n_boot: int, vae: Path) -> dict:
+    """Apply the selection rule to the evaluated settings (against the z_0 decode) and write selection.json;
+    returns its "refine" entry."""
+    ref = runs[ordered.index(z0)]
+    candidates = []
+    for s, run in zip(ordered, runs):
+        d_mpjpe = d_sd = None
+        if s != z0:
+            diffs = paired_differences(ref, run, CompareConfig(n_boot=n_boot))
+            d_mpjpe, d_sd = diffs.get("mpjpe_cm"), diffs.get("sd_cm") if simulate else None
+            noise = sim_noise_of((ref, run)) if d_sd is not None else None
+            if noise is not None:
+                d_sd = {**with_sim_noise(d_sd, noise), "sim_noise": noise}
+        if run.metrics.get("pd_mm") is None or run.metrics.get("mpjpe_cm") is None:
+            raise SweepError(f"--select: setting {s.label} has no PD or MPJPE (no ground truth?)")
+        candidates.append(Candidate(s.label, options_text(s.config(base)), run.metrics["pd_mm"],
+                                    run.metrics["mpjpe_cm"], d_mpjpe, d_sd))
+    try:
+        chosen, verdicts = apply_rule(candidates, with_sd=simulate)
+    except SelectionError as exc:
+        raise SweepError(str(exc)) from None
+    setting = ordered[[c.label for c in candidates].index(chosen.label)]
+    noise = ("not simulated: SD is not in the criterion" if not simulate else
+             f"SD replicated (--sd-replicates {sd_replicates}): its intervals hold both runs' simulation noise"
+             if sd_replicates > 0 else "SD single runs (--sd-replicates 0): its simulation noise is not measured, "
+             "its intervals are the sampling bootstrap's only")
+    entry = {"value": chosen.value, "label": chosen.label, "config": asdict(setting.config(base)),
+             "chosen_on": split_fingerprint(data, gt), "rule": RULE_NAME, "rule_text": RULE_TEXT,
+             "criterion": ["pd_mm", "mpjpe_cm"] + (["sd_cm"] if simulate else []), "sd": noise,
+             "reference": z0.label, "n_boot": n_boot, "vae_sha256": sha256_file(vae), "by": "uvmodel sweep --select",
+             "candidates": verdicts}
+    write_selection(out / SELECTION_FILE, {"refine": entry})
+    return entry
 
 
 def _write_summary(out: Path, ordered: list[Setting], result: dict) -> None:
@@ -237,7 +293,8 @@ def _write_summary(out: Path, ordered: list[Setting], result: dict) -> None:
             row[f"d_{k}_high"] = None if ci is None else ci["high"]
         rows.append(row)
     with (out / "summary.csv").open("w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        # every setting's options (the z_0 decode of --select sets max_steps alone), blank where a setting has none
+        writer = csv.DictWriter(fh, fieldnames=list(dict.fromkeys(k for r in rows for k in r)), restval="")
         writer.writeheader()
         writer.writerows(rows)
 
@@ -266,6 +323,11 @@ def _write_summary(out: Path, ordered: list[Setting], result: dict) -> None:
                      f"{ci(r, 'sd_cm')} |")
     for label, problem in result.get("invalid", {}).items():
         lines.append(f"| {label} | invalid output, not evaluated: {problem} |" + " |" * 11)
+    sel = result.get("selection")
+    if sel is not None:
+        lines += ["", f"Selection ({sel['rule']}, {SELECTION_FILE}): **{sel['label']}**, {sel['rule_text']}. "
+                  f"Criterion: {', '.join(sel['criterion'])}; {sel['sd']}."]
+        lines += [f"- {v['label']}: excluded, {v['excluded_because']}" for v in sel["candidates"] if not v["admissible"]]
     failed = [g for g in result.get("gates", []) if g["failed"]]
     if result.get("gates"):
         lines += ["", f"Gates: {len(result['gates']) - len(failed)} passed, {len(failed)} failed."]
