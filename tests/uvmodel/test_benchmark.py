@@ -69,6 +69,33 @@ def test_pattern_checks_follow_the_paired_intervals():
     assert checks[("manocnn-rgb2uv", "sd_cm")]["paper"] == "-20 %"  # 3.28 vs 4.08 in PAPER.md
 
 
+def test_pose_claims_are_checked_on_both_alignments_and_counted_once_per_alignment():
+    """A claim about MPJPE / MPVPE is checked on the absolute and on the Procrustes-aligned variant (the paper does
+    not say which it used), each beside the paper's one change; each alignment counts the paper's 28 claims once."""
+    from uvmodel.infer.benchmark_stats import CHECK_KEYS, count_checks
+
+    def ci(low, high):
+        return {"mean": (low + high) / 2, "low": low, "high": high, "rel": -0.1}
+    pairs = {p: {k: ci(-2.0, -1.0) for k in CHECK_KEYS} for p in
+             ("rgb2uv-handonly", "rgb2uv-handobject", "manocnn-rgb2uv", "manofit-rgb2uv", "manocnn-handonly",
+              "manofit-handonly")}
+    pairs["rgb2uv-handonly"]["mpjpe_cm"] = ci(0.1, 0.2)       # absolute: Hand Only worse
+    pairs["rgb2uv-handonly"]["pa_mpjpe_cm"] = ci(-0.2, -0.1)  # aligned: Hand Only better
+    pairs["manofit-rgb2uv"]["pa_mpvpe_cm"] = ci(-0.1, 0.1)    # n.s. on the aligned only, with MANO Fit
+    checks = pattern_checks({"paired": pairs, "rows": [{"row": "rgb2uv", "cells": {"contact_iou": {"value": 0.7}}}]})
+    by = {(c["pair"], c["metric"]): c for c in checks}
+    assert len(checks) == 40 and by[("rgb2uv-handonly", "pa_mpjpe_cm")]["alignment"] == "procrustes"
+    assert not by[("rgb2uv-handonly", "mpjpe_cm")]["holds"] and by[("rgb2uv-handonly", "pa_mpjpe_cm")]["holds"]
+    assert by[("rgb2uv-handonly", "pa_mpjpe_cm")]["paper"] == by[("rgb2uv-handonly", "mpjpe_cm")]["paper"] == "-9 %"
+    assert by[("manofit-rgb2uv", "pa_mpvpe_cm")]["reason"] == "manofit_pose"
+    assert by[("rgb2uv-handobject", "pd_mm")]["alignment"] is None
+    counts = count_checks(checks)
+    # absolute: all but the handonly MPJPE and the trade claims (lower where "higher" is claimed: 2 of them)
+    assert counts["absolute"] == {"held": 25, "judged": 28, "held_without_manofit": 15, "judged_without_manofit": 18}
+    assert counts["procrustes"] == {"held": 25, "judged": 28, "held_without_manofit": 16,
+                                    "judged_without_manofit": 18}
+
+
 def test_an_sd_verdict_within_its_simulation_noise_of_the_edge_is_not_robust():
     """A replicated SD check whose deciding end lies within sqrt(2) x the pair's simulation noise of 0 is marked:
     another machine may give the other verdict; beyond it, and for metrics without simulation noise, it is robust."""
@@ -163,7 +190,7 @@ def test_tiny_benchmark_writes_every_row_from_graspeval(tiny_run):
         row = next(r for r in doc["rows"] if r["row"] == name)
         assert metrics["n_samples"] == 4 and row["n_samples"] == 4
         assert metrics["sd_jitter"]["k"] == 1 and metrics["sd_noise_cm"] is not None  # replicated SD
-        for key in ("mpjpe_cm", "pd_mm", "sd_cm", "sd_mujoco_cm"):
+        for key in ("mpjpe_cm", "pa_mpjpe_cm", "mpvpe_cm", "pa_mpvpe_cm", "pd_mm", "sd_cm", "sd_mujoco_cm"):
             assert row["cells"][key]["value"] == metrics[key]
         ci = row["cells"]["pd_mm"]["ci"]
         assert ci["low"] <= metrics["pd_mm"] <= ci["high"]
@@ -186,6 +213,11 @@ def test_tiny_benchmark_writes_every_row_from_graspeval(tiny_run):
     assert doc["sd_provenance"]["protocol"] == "obman" and doc["sd_provenance"]["comparable_to_published"] is False
     assert "SD comes from protocol obman and is not comparable to published SD" in md
     assert str(out) not in md and str(Path.cwd()) not in md  # no machine paths in a committed table
+    # both alignments in the columns and the checks, each alignment's count stated
+    assert "| PA-MPJPE (cm) |" in md and "| PA-MPVPE (cm) |" in md
+    assert {c["metric"] for c in doc["checks"]} >= {"pa_mpjpe_cm", "pa_mpvpe_cm"}
+    assert doc["check_counts"]["absolute"]["judged"] == doc["check_counts"]["procrustes"]["judged"] == 28
+    assert "Counting each claim once: with absolute MPJPE and MPVPE" in md
     # no selection record: the table says which split chose nothing, and that the models saw the test samples
     sel = doc["selection"]
     assert sel["test_split"]["n_samples"] == 105 and "sample_hashes" not in sel["test_split"]

@@ -17,8 +17,8 @@ from graspeval.report.compare_report import write_compare
 from graspeval.report.rundir import METRIC_BY_KEY, load_run
 from uvmodel.infer.selection import shown_split
 
-__all__ = ["BENCHMARK_FORMAT", "COLUMNS", "PAPER_CONTACT_IOU", "PAPER_DEXYCB", "PAPER_KEYS", "PATTERN_PAIRS", "ROWS",
-           "ROW_LABEL", "Row", "SELECTABLE", "build_table", "pattern_checks"]
+__all__ = ["ALIGNED", "BENCHMARK_FORMAT", "CHECK_KEYS", "COLUMNS", "PAPER_CONTACT_IOU", "PAPER_DEXYCB", "PAPER_KEYS",
+           "PATTERN_PAIRS", "ROWS", "ROW_LABEL", "Row", "SELECTABLE", "build_table", "count_checks", "pattern_checks"]
 
 BENCHMARK_FORMAT = "uvmodel-benchmark/1"
 
@@ -41,10 +41,13 @@ ROWS: tuple[Row, ...] = (
 )
 ROW_LABEL = {r.key: r.label for r in ROWS}
 
-# (metrics.json key, column title, unit, format); the paper's five first, then ours.
+# (metrics.json key, column title, unit, format): pose accuracy both ways (absolute, camera frame; Procrustes-aligned,
+# FreiHAND's align_w_scale), then the paper's physics columns, then ours.
 COLUMNS: tuple[tuple[str, str, str, str], ...] = (
     ("mpjpe_cm", "MPJPE", "cm", ".2f"),
+    ("pa_mpjpe_cm", "PA-MPJPE", "cm", ".2f"),
     ("mpvpe_cm", "MPVPE", "cm", ".2f"),
+    ("pa_mpvpe_cm", "PA-MPVPE", "cm", ".2f"),
     ("pd_mm", "PD", "mm", ".2f"),
     ("siv_cm3", "SIV", "cm^3", ".2f"),
     ("sd_cm", "SD", "cm", ".2f"),
@@ -52,6 +55,10 @@ COLUMNS: tuple[tuple[str, str, str, str], ...] = (
     ("sd_mujoco_cm", "SD MuJoCo", "cm", ".2f"),
 )
 PAPER_KEYS = ("mpjpe_cm", "mpvpe_cm", "pd_mm", "siv_cm3", "sd_cm")
+# The paper does not say how its MPJPE and MPVPE were aligned (PAPER.md): a claim about them is checked on both
+# variants; the paper's change on its own numbers stands beside each.
+ALIGNED = {"pa_mpjpe_cm": "mpjpe_cm", "pa_mpvpe_cm": "mpvpe_cm"}
+CHECK_KEYS = ("mpjpe_cm", "pa_mpjpe_cm", "mpvpe_cm", "pa_mpvpe_cm", "pd_mm", "siv_cm3", "sd_cm")
 # ../shared/PAPER.md, Table 1 (DexYCB, selected): MPJPE cm, MPVPE cm, PD mm, SIV cm^3, SD cm.
 PAPER_DEXYCB: dict[str, tuple[float, float, float, float, float]] = {
     "gt": (0.0, 0.0, 4.58, 7.16, 1.48),
@@ -166,7 +173,7 @@ def _paired(a, b, config) -> dict[str, Any]:
     for SD, widened by both rows' simulation noise when they were replicated (as compare's SD gate)."""
     diffs = paired_differences(a, b, CompareConfig(n_boot=config.n_boot, seed=config.seed))
     out = {}
-    for key in PAPER_KEYS + ("contact_iou",):
+    for key in CHECK_KEYS + ("contact_iou",):
         if key not in diffs:
             continue
         vb = b.values(METRIC_BY_KEY[key].sample_key)
@@ -214,7 +221,7 @@ def _rel(ci: Mapping[str, Any], key: str) -> str:
 
 
 def _paper_rel(a: str, b: str, key: str) -> str:
-    i = PAPER_KEYS.index(key)
+    i = PAPER_KEYS.index(ALIGNED.get(key, key))
     pa, pb = PAPER_DEXYCB[a][i], PAPER_DEXYCB[b][i]
     return f"{100 * (pb - pa) / pa:+.0f} %"
 
@@ -233,33 +240,54 @@ def pattern_checks(doc: Mapping[str, Any]) -> list[dict[str, Any]]:
         ci = pairs.get(pair, {}).get(key)
         got = _direction(ci)
         holds = got == want
-        checks.append({"claim": claim, "pair": pair, "metric": key, "expected": want, "observed": got,
+        checks.append({"claim": claim, "pair": pair, "metric": key, "alignment": _alignment(key), "expected": want,
+                       "observed": got,
                        "holds": holds, "robust": _robust(ci, want), "paper": _paper_rel(a, b, key),
                        "ours": None if ci is None else _rel(ci, key), "reason": None if holds else note})
 
-    for key in ("mpjpe_cm", "mpvpe_cm"):
+    pose = ("mpjpe_cm", "pa_mpjpe_cm", "mpvpe_cm", "pa_mpvpe_cm")
+    for key in pose:
         add("Hand Only improves pose accuracy (about 10 %)", "rgb2uv-handonly", key, "lower", "handonly_decode")
-    for key in ("mpjpe_cm", "mpvpe_cm"):
+    for key in pose:
         add("Hand+Object trades some pose accuracy", "rgb2uv-handobject", key, "higher", "handobject_accuracy")
     hold_note = {"pd_mm": "handobject_penetration", "siv_cm3": "handobject_penetration", "sd_cm": "handobject_sd"}
     for key in ("pd_mm", "siv_cm3", "sd_cm"):
         add("Hand+Object lowers PD, SIV and SD clearly", "rgb2uv-handobject", key, "lower", hold_note[key])
     for base in ("manocnn", "manofit"):
         for uv in ("rgb2uv", "handonly"):
-            for key in PAPER_KEYS:
+            for key in CHECK_KEYS:
                 add(f"{ROW_LABEL[uv]} beats {ROW_LABEL[base]}", f"{base}-{uv}", key, "lower", _mano_note(base, key))
     iou = rows.get("rgb2uv", {}).get("cells", {}).get("contact_iou", {}).get("value")
     checks.append({"claim": f"RGB2UV's predicted contact reaches an IoU of about {PAPER_CONTACT_IOU:.0%}",
                    "pair": "rgb2uv", "metric": "contact_iou", "expected": f"about {PAPER_CONTACT_IOU}",
                    "observed": None if iou is None else f"{iou:.3f}", "paper": f"{PAPER_CONTACT_IOU:.2f}",
                    "ours": None if iou is None else f"{iou:.3f}",
-                   "holds": iou is not None and iou >= PAPER_CONTACT_IOU - 0.1, "robust": True,
+                   "holds": iou is not None and iou >= PAPER_CONTACT_IOU - 0.1, "robust": True, "alignment": None,
                    "reason": "rgb2uv_contact" if iou is None or iou < PAPER_CONTACT_IOU - 0.1 else None})
     return checks
 
 
+def count_checks(checks: Sequence[Mapping[str, Any]]) -> dict[str, dict[str, int]]:
+    """Per alignment ("absolute", "procrustes"): how many of the checks judged on it hold, of all and of those
+    without MANO Fit. A check on a pose metric counts for its own alignment only, the others for both, so each
+    alignment counts the paper's claims once (28 checks, 18 without MANO Fit)."""
+    out = {}
+    for alignment in ("absolute", "procrustes"):
+        mine = [c for c in checks if c.get("alignment") in (None, alignment) and c["observed"] != "n/a"]
+        nofit = [c for c in mine if "manofit" not in c["pair"]]
+        out[alignment] = {"held": sum(bool(c["holds"]) for c in mine), "judged": len(mine),
+                          "held_without_manofit": sum(bool(c["holds"]) for c in nofit),
+                          "judged_without_manofit": len(nofit)}
+    return out
+
+
+def _alignment(key: str) -> str | None:
+    """"procrustes" for an aligned pose metric, "absolute" for a camera-frame one, None for the others."""
+    return "procrustes" if key in ALIGNED else "absolute" if key in ALIGNED.values() else None
+
+
 def _mano_note(base: str, key: str) -> str:
     """The note on why a UV method may not beat a MANO baseline on ``key``."""
-    if key in ("mpjpe_cm", "mpvpe_cm"):
+    if key in ("mpjpe_cm", "mpvpe_cm") or key in ALIGNED:
         return "manofit_pose" if base == "manofit" else "manocnn_pose"
     return "mano_physics"

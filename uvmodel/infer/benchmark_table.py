@@ -11,7 +11,8 @@ from typing import Any, Mapping
 from graspeval.files import atomic_write_text
 from graspeval.paths import MODELS_DIR
 from graspeval.physics.provenance import sd_statement
-from uvmodel.infer.benchmark_stats import COLUMNS, PAPER_CONTACT_IOU, PAPER_KEYS, ROW_LABEL, SELECTABLE, pattern_checks
+from uvmodel.infer.benchmark_stats import (CHECK_KEYS, COLUMNS, PAPER_CONTACT_IOU, ROW_LABEL, SELECTABLE,
+                                           count_checks, pattern_checks)
 
 __all__ = ["TABLE_NOTES", "read_notes", "write_table"]
 
@@ -102,6 +103,7 @@ def write_table(out: Path, doc: dict[str, Any], notes_file: Path = TABLE_NOTES) 
     if missing:
         raise ValueError(f"{notes_file}: no note {', '.join(missing)} (expected a '## NAME' section for each)")
     doc["checks"] = [{**c, "reason": notes[c["reason"]] if c["reason"] else None} for c in checks]
+    doc["check_counts"] = count_checks(doc["checks"])
     atomic_write_text(out / "table.json", json.dumps(doc, indent=1) + "\n")
     with open(out / "table.csv", "w", newline="") as f:
         w = csv.writer(f)
@@ -166,8 +168,11 @@ def _markdown(doc: Mapping[str, Any]) -> str:
         "paired interval of the difference of means (in the metric's unit), and whether the claim holds here: "
         "**yes** when the interval lies on the claimed side of 0, *n.s.* when it holds 0, **no** when it lies on "
         "the other side. Changes are the first method's, relative to the second.", "",
-        "| claim | " + " | ".join(f"{t}" for k, t, *_ in COLUMNS if k in PAPER_KEYS) + " |",
-        "|---|" + "---|" * len(PAPER_KEYS),
+        "The paper does not say how its MPJPE and MPVPE are aligned: a claim about them is checked on the absolute "
+        "(camera-frame) and on the Procrustes-aligned (PA-) variant, each against the paper's change of its one "
+        "number.", "",
+        "| claim | " + " | ".join(f"{t}" for k, t, *_ in COLUMNS if k in CHECK_KEYS) + " |",
+        "|---|" + "---|" * len(CHECK_KEYS),
     ]
     groups: dict[tuple[str, str], dict[str, Any]] = {}
     for ck in doc["checks"]:
@@ -176,7 +181,7 @@ def _markdown(doc: Mapping[str, Any]) -> str:
         a = pair.split("-")
         who = _who(pair)
         cells = []
-        keys = PAPER_KEYS if len(a) == 2 else ()
+        keys = CHECK_KEYS if len(a) == 2 else ()
         for key in keys:
             ck = by_metric.get(key)
             if ck is None:
@@ -188,7 +193,7 @@ def _markdown(doc: Mapping[str, Any]) -> str:
         if len(a) == 1:
             ck = next(iter(by_metric.values()))
             lines.append(f"| {claim} ({who}) | paper {ck['paper']}, ours {ck['ours'] or '—'}: "
-                         f"{'**yes**' if ck['holds'] else '**no**'} |" + " |" * (len(PAPER_KEYS) - 1))
+                         f"{'**yes**' if ck['holds'] else '**no**'} |" + " |" * (len(CHECK_KEYS) - 1))
         else:
             lines.append(f"| {claim} ({who}) | " + " | ".join(cells) + " |")
     lines += ["", "In short:", ""]
@@ -215,13 +220,22 @@ def _markdown(doc: Mapping[str, Any]) -> str:
     lines += [
         "", f"{sum(c['holds'] for c in judged)} of {len(judged)} checks hold"
         + (f" ({len(doc['checks']) - len(judged)} not judged: no value)" if len(judged) < len(doc["checks"]) else "")
-        + _edge_count(judged) + ".", "",
+        + _edge_count(judged) + ".", _counts_line(doc["check_counts"]), "",
         "## Files", "",
         "`table.json` (every value, interval and check), `table.csv`, `table.png`; the rows' graspeval reports "
         "under `evals/<row>/report.html` and the comparison against RGB2UV under `compare/compare.html` (in the "
         "benchmark's folder, not committed).", "",
     ]
     return "\n".join(lines)
+
+
+def _counts_line(counts: Mapping[str, Mapping[str, int]]) -> str:
+    """The paper's claims counted once per alignment of MPJPE and MPVPE (benchmark_stats.count_checks)."""
+    a, p = counts["absolute"], counts["procrustes"]
+    return (f"Counting each claim once: with absolute MPJPE and MPVPE {a['held']} of {a['judged']} hold "
+            f"({a['held_without_manofit']} of the {a['judged_without_manofit']} without MANO Fit); with the "
+            f"Procrustes-aligned ones {p['held']} of {p['judged']} ({p['held_without_manofit']} of "
+            f"{p['judged_without_manofit']}).")
 
 
 def _setting_value(value: Any) -> str:
