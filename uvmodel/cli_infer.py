@@ -35,6 +35,16 @@ def refine(
                                "contact mask, the paper's), proximity (z_0's vertices within --proximity of the "
                                "object) or all."),
     proximity: float = typer.Option(0.004, "--proximity", help="Distance of the proximity region, metres."),
+    w_attract: float = typer.Option(0.0, "--w-attract", min=0.0, help="Ours: weight of L_attract, the mean distance "
+                                    "of the contact region's vertices outside the object (within --attract-reach) "
+                                    "to its surface, pulling the contact onto the object (0: the paper's objective)."),
+    attract_reach: float = typer.Option(0.02, "--attract-reach", help="Region vertices farther than this from the "
+                                        "object (metres) are not pulled."),
+    stop: str = typer.Option("tol", "--stop", help="tol (the paper's: loss change < --tol) or clear (ours: also stop a "
+                             "sample once none of its region's vertices is inside the object; with --w-attract, once "
+                             "its L_attract <= --touch as well)."),
+    touch: float = typer.Option(0.002, "--touch", help="--stop clear with --w-attract: the L_attract (metres) at "
+                                "which a clear sample counts as touching."),
     seed: int = typer.Option(0, "--seed"),
     batch_size: int = typer.Option(32, "--batch-size", min=1), device: str = typer.Option("cpu", "--device"),
 ) -> None:
@@ -49,7 +59,8 @@ def refine(
         fail(f"--maps: {str(maps)!r} is not a file (`uvmodel predict --save-maps` writes one)")
     try:
         config = RefineConfig(lr=lr, tol=tol, max_steps=max_steps, w_kl=w_kl, w_pene=w_pene, optimizer=optimizer,
-                              region=region, proximity_m=proximity, seed=seed)
+                              region=region, proximity_m=proximity, w_attract=w_attract,
+                              attract_reach_m=attract_reach, stop=stop, touch_m=touch, seed=seed)
         path = run_refine(vae, maps, data, out, config, batch_size, device, err)
     except (CheckpointError, SchemaError, ValueError) as exc:
         fail(str(exc))
@@ -63,7 +74,8 @@ def sweep(
     gt: Path = typer.Option(..., "--gt", help="Ground truth (schema v1) the settings are scored against."),
     out: Path = typer.Option(..., "--out", help="Sweep folder (resumable): settings/, compare/, summary.md."),
     grid: list[str] = typer.Option(..., "--grid", help="NAME=V1,V2,... (a refine option: lr, tol, max_steps, "
-                                   "w_kl, w_pene, optimizer, region, proximity_m, seed). Repeatable: the product."),
+                                   "w_kl, w_pene, optimizer, region, proximity_m, w_attract, attract_reach_m, stop, "
+                                   "touch_m, seed). Repeatable: the product."),
     baseline: Optional[str] = typer.Option(None, "--baseline", help="The setting the others are compared with, "
                                            "e.g. \"lr=1e-6,max_steps=1000\" (default: the paper's)."),
     fail_on: Optional[list[str]] = typer.Option(None, "--fail-on", help="As `graspeval compare`: METRIC:+X or "

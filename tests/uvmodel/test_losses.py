@@ -123,3 +123,24 @@ def test_bad_shapes_name_the_argument():
         losses.uv_loss(P, P[:, :2], M)
     with pytest.raises(ValueError, match="mask"):
         losses.uv_loss(P, P, M[:, :, :3])
+
+
+def test_attraction_loss_matches_a_loop_and_passes_gradcheck():
+    """L_attract: per sample the mean SDF of the region's vertices outside and within reach; +inf (not looked up)
+    never pulled; float64 gradcheck."""
+    attraction_loss = losses.attraction_loss
+    g = torch.Generator().manual_seed(0)
+    values = (torch.rand(3, 7, generator=g, dtype=torch.float64) - 0.3) * 0.04
+    values[0, 0] = float("inf")  # not looked up: never pulled, no NaN
+    region = torch.rand(3, 7, generator=g) > 0.3
+    region[2] = False  # a sample without region: 0
+    got = attraction_loss(values, region, 0.02)
+    for b in range(3):
+        near = [float(values[b, v]) for v in range(7) if region[b, v] and 0 < values[b, v] < 0.02]
+        assert float(got[b]) == pytest.approx(sum(near) / len(near) if near else 0.0)
+    assert float(got[2]) == 0.0 and torch.isfinite(got).all()
+    finite = values.clone()
+    finite[0, 0] = 0.05
+    torch.autograd.gradcheck(lambda x: attraction_loss(x, region, 0.02), (finite.requires_grad_(True),))
+    with pytest.raises(ValueError, match="reach_m"):
+        attraction_loss(values, region, 0.0)

@@ -166,3 +166,34 @@ def test_select_judges_every_setting_against_the_z0_decode_with_sd_and_writes_a_
     with pytest.raises(benchmark.BenchmarkError, match="the same folder"):
         benchmark.run_benchmark(DEMO, Path("assets/models"), tmp_path / "bench",
                                 benchmark.BenchmarkConfig(selection=(str(out / "selection.json"),)))
+
+
+def test_refine_options_are_recorded_and_sweepable(tiny_inputs, tmp_path):
+    """The attraction term and the stop rule are refine settings like any other: refine.json records them (from the
+    API and from `uvmodel refine`'s flags), trajectories.csv has the attraction column, a grid sweeps them."""
+    from uvmodel.infer.refine import run_refine
+
+    vae, maps, _ = tiny_inputs
+    config = RefineConfig(max_steps=3, region="all", w_attract=0.5, attract_reach_m=0.03, stop="clear", touch_m=0.001)
+    run_refine(vae, maps, DEMO, tmp_path / "api" / "refined.npz", config)
+    settings = json.loads((tmp_path / "api" / "refine.json").read_text())["settings"]
+    assert {k: settings[k] for k in ("w_attract", "attract_reach_m", "stop", "touch_m")} == {
+        "w_attract": 0.5, "attract_reach_m": 0.03, "stop": "clear", "touch_m": 0.001}
+    with (tmp_path / "api" / "trajectories.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert list(rows[0]) == ["sample_id", "step", "total", "kl", "pene_m", "deepest_m", "attract_m"]
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    res = subprocess.run([sys.executable, "-m", "uvmodel", "refine", "--vae", str(vae), "--maps", str(maps), "--data",
+                          str(DEMO), "--out", str(tmp_path / "cli" / "refined.npz"), "--max-steps", "2", "--region",
+                          "all", "--w-attract", "2", "--stop", "clear"], capture_output=True, text=True, env=env,
+                         cwd=REPO)
+    assert res.returncode == 0, res.stderr[-2000:]
+    settings = json.loads((tmp_path / "cli" / "refine.json").read_text())["settings"]
+    assert settings["w_attract"] == 2.0 and settings["stop"] == "clear" and settings["attract_reach_m"] == 0.02
+    res = subprocess.run([sys.executable, "-m", "uvmodel", "refine", "--vae", str(vae), "--maps", str(maps), "--data",
+                          str(DEMO), "--out", str(tmp_path / "bad" / "refined.npz"), "--stop", "never"],
+                         capture_output=True, text=True, env=env, cwd=REPO)
+    assert res.returncode == 2 and "stop: expected one of tol, clear" in res.stderr and "Traceback" not in res.stderr
+    grid = parse_grid(["w_attract=0,1", "stop=tol,clear"])
+    assert [s.label for s in settings_of(grid)][-1] == "w_attract=1 stop=clear"
+    assert settings_of(grid)[-1].config(BASE) == RefineConfig(max_steps=4, region="all", w_attract=1.0, stop="clear")

@@ -117,7 +117,7 @@ def test_refine_lowers_penetration_and_hand_only_decodes_without_steps(tmp_path)
     record = json.loads((out.parent / "refine.json").read_text())
     assert record["settings"]["lr"] == 0.01 and record["n_samples"] == 4 and record["kind"] == "graspvae"
     rows = (out.parent / "trajectories.csv").read_text().splitlines()
-    assert rows[0] == "sample_id,step,total,kl,pene_m,deepest_m" and len(rows) == 1 + 4 * 4
+    assert rows[0] == "sample_id,step,total,kl,pene_m,deepest_m,attract_m" and len(rows) == 1 + 4 * 4
     from graspeval.io.schema import read_hand_set
 
     assert len(read_hand_set(out).sample_id) == 4

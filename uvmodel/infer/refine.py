@@ -1,4 +1,6 @@
-"""`uvmodel refine`: latent grasp optimisation z* = argmin L_KL + L_pene from z_0 = En(P_hat, O), mesh from De(z* (+) O)."""
+"""`uvmodel refine`: latent grasp optimisation z* = argmin L_KL + L_pene from z_0 = En(P_hat, O), mesh from De(z* (+) O)
+(the paper's objective, the default), with two named options of ours beside it: an attraction term that pulls the
+contact region onto the object (``w_attract``) and a per-sample stop once nothing penetrates (``stop="clear"``)."""
 
 from __future__ import annotations
 
@@ -16,14 +18,17 @@ from graspeval.files import sha256_file
 from graspeval.io.schema import write_hand_set
 from uvmodel.checkpoint import CheckpointError, load_checkpoint, model_from_checkpoint
 from uvmodel.nets.graspvae import GraspVAE, GraspVAEConfig
+from uvmodel.train.losses import attraction_loss
 from uvmodel.train.graspvae_task import VAEDataset, VAETask
 from uvmodel.uv import SynthReader
 from uvmodel.uv.maps_file import load_maps
 
-__all__ = ["OPTIMIZERS", "REGIONS", "RefineConfig", "RefineResult", "load_vae", "refine_batch", "run_refine"]
+__all__ = ["OPTIMIZERS", "REGIONS", "STOPS", "RefineConfig", "RefineResult", "load_vae", "refine_batch", "run_refine"]
 
 OPTIMIZERS = ("adam", "sgd", "lbfgs")
 REGIONS = ("contact", "proximity", "all")
+STOPS = ("tol", "clear")
+TRAJECTORY_COLUMNS = ("sample_id", "step", "total", "kl", "pene_m", "deepest_m", "attract_m")
 
 
 @dataclass(frozen=True)
@@ -39,6 +44,17 @@ class RefineConfig:
         the object's surface or inside it, fixed for the run - the dataset's contact rule applied to the
         starting hand, for when the contact head is weak) or "all".
     proximity_m: the distance of the "proximity" region, metres (4 mm: the contact labels' rule).
+    w_attract: weight of L_attract (``uvmodel.train.losses.attraction_loss``, metres), ours: the mean distance to
+        the object's surface of the contact region's vertices outside it, within ``attract_reach_m``. 0 (the
+        default): the paper's objective. Its vertices are the region's ("contact", "proximity"); with region
+        "all", the predicted contact mask's (pulling every vertex onto the object would flatten the hand).
+    attract_reach_m: metres; region vertices farther from the object are not pulled (2 cm: GraspTTA's contact
+        term takes the object points within 2 cm of the hand).
+    stop: "tol" (the paper's: a sample stops when its loss changes by less than ``tol``) or "clear" (ours: also
+        when none of its region's vertices is inside the object, checked before every step, so a sample that
+        starts clear keeps z_0; with ``w_attract`` > 0 only once its L_attract is at most ``touch_m`` as well).
+    touch_m: metres; with stop "clear" and w_attract > 0, the L_attract at which a clear sample counts as
+        touching (2 mm: the tighter of graspeval's contact rules).
     seed: the generator of anything random (nothing is, with these optimisers; kept for the record).
     """
 
@@ -50,6 +66,10 @@ class RefineConfig:
     optimizer: str = "adam"
     region: str = "contact"
     proximity_m: float = 0.004
+    w_attract: float = 0.0
+    attract_reach_m: float = 0.02
+    stop: str = "tol"
+    touch_m: float = 0.002
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -59,6 +79,11 @@ class RefineConfig:
             raise ValueError(f"region: expected one of {', '.join(REGIONS)}, got {self.region!r}")
         if not self.proximity_m >= 0:
             raise ValueError(f"proximity_m: expected >= 0, got {self.proximity_m}")
+        if self.stop not in STOPS:
+            raise ValueError(f"stop: expected one of {', '.join(STOPS)}, got {self.stop!r}")
+        if not (self.w_attract >= 0 and self.attract_reach_m > 0 and self.touch_m >= 0):
+            raise ValueError(f"w_attract >= 0, attract_reach_m > 0, touch_m >= 0 expected, got {self.w_attract}, "
+                             f"{self.attract_reach_m}, {self.touch_m}")
         if not self.lr > 0 or self.max_steps < 0 or self.tol < 0:
             raise ValueError(f"lr > 0, max_steps >= 0, tol >= 0 expected, got {self.lr}, {self.max_steps}, {self.tol}")
 
@@ -66,7 +91,7 @@ class RefineConfig:
 @dataclass
 class RefineResult:
     """verts (B, V, 3) metres; steps (B,) steps each sample ran; trajectory: rows (sample, step, total, kl,
-    pene_m, deepest_m)."""
+    pene_m, deepest_m, attract_m), TRAJECTORY_COLUMNS."""
 
     verts: np.ndarray
     steps: np.ndarray
@@ -85,7 +110,8 @@ def load_vae(path, device: str = "cpu"):
 
 
 def refine_batch(model, task, batch: dict, config: RefineConfig, sample_ids: list[str]) -> RefineResult:
-    """Optimise the latents of one batch; each sample stops on its own (its loss change < tol).
+    """Optimise the latents of one batch; each sample stops on its own (its loss change < tol; with stop "clear"
+    also once nothing of its region penetrates).
 
     Hand Only (an unconditioned model) decodes z_0 = mu without optimising: the paper's Hand Only row.
     """
@@ -104,6 +130,8 @@ def refine_batch(model, task, batch: dict, config: RefineConfig, sample_ids: lis
         with torch.no_grad():
             region = sdf_of(mu)[1] < config.proximity_m
 
+    touching = batch["region"] if region is None else region  # the vertices L_attract pulls onto the object
+
     def losses_of(z):
         V, values = sdf_of(z, region)  # with a region only its vertices are looked up (the others: +inf)
         kl = 0.5 * z.pow(2).sum(dim=1)  # KL of a point latent against N(0, I), per sample (variance term fixed)
@@ -111,7 +139,12 @@ def refine_batch(model, task, batch: dict, config: RefineConfig, sample_ids: lis
         inside = values < 0 if region is None else (values < 0) & region
         w = inside.to(depth.dtype)
         pene = (depth * w).sum(dim=1) / w.sum(dim=1).clamp(min=1.0)
-        return V, kl, pene, (depth * w).amax(dim=1)
+        attract = (attraction_loss(values, touching, config.attract_reach_m) if config.w_attract > 0
+                   else torch.zeros_like(kl))
+        return V, kl, pene, (depth * w).amax(dim=1), attract
+
+    def objective(kl, pene, attract):
+        return config.w_kl * kl + config.w_pene * pene + config.w_attract * attract
 
     z = mu.clone().requires_grad_(cond is not None)
     active = torch.ones(B, dtype=torch.bool, device=device)
@@ -129,12 +162,17 @@ def refine_batch(model, task, batch: dict, config: RefineConfig, sample_ids: lis
         opt = torch.optim.SGD([z], lr=config.lr)
     previous = None
     for step in range(config.max_steps + 1):
-        V, kl, pene, deepest = losses_of(z)
-        total = config.w_kl * kl + config.w_pene * pene
-        rows = torch.stack([total, kl, pene, deepest], dim=1).detach().cpu().tolist()
+        V, kl, pene, deepest, attract = losses_of(z)
+        total = objective(kl, pene, attract)
+        rows = torch.stack([total, kl, pene, deepest, attract], dim=1).detach().cpu().tolist()
         trajectory += [(sample_ids[b], step, *rows[b]) for b in range(B)]
         if previous is not None:
             active &= (previous - total.detach()).abs() >= config.tol
+        if config.stop == "clear":  # nothing of the region inside (and, with attraction, touching): done
+            done = deepest.detach() <= 0
+            if config.w_attract > 0:
+                done &= attract.detach() <= config.touch_m
+            active &= ~done
         if step == config.max_steps or not bool(active.any()):
             break
         previous = total.detach()
@@ -146,8 +184,8 @@ def refine_batch(model, task, batch: dict, config: RefineConfig, sample_ids: lis
 
             def closure():
                 opt.zero_grad(set_to_none=True)
-                _, kl_c, pene_c, _ = losses_of(z)
-                value = ((config.w_kl * kl_c + config.w_pene * pene_c) * mask).sum()
+                _, kl_c, pene_c, _, attract_c = losses_of(z)
+                value = (objective(kl_c, pene_c, attract_c) * mask).sum()
                 value.backward()
                 return value
 
@@ -202,7 +240,7 @@ def run_refine(vae: Path, maps: Path, data: Path, out: Path, config: RefineConfi
     (out.parent / "refine.json").write_text(json.dumps(record, indent=1, sort_keys=True) + "\n")
     with (out.parent / "trajectories.csv").open("w", newline="") as fh:
         writer = csv.writer(fh)
-        writer.writerow(["sample_id", "step", "total", "kl", "pene_m", "deepest_m"])
+        writer.writerow(TRAJECTORY_COLUMNS)
         writer.writerows(rows)
     return out
 

@@ -7,7 +7,7 @@ import torch
 
 from uvmodel.checks import check_shape
 
-__all__ = ["contact_bce_loss", "contact_dice_loss", "contact_loss", "gradient_loss", "kl_loss", "masked_l1", "penetration_loss", "root_loss", "ssim_loss",
+__all__ = ["attraction_loss", "contact_bce_loss", "contact_dice_loss", "contact_loss", "gradient_loss", "kl_loss", "masked_l1", "penetration_loss", "root_loss", "ssim_loss",
            "texture_loss", "uv_loss", "vertex_loss"]
 
 
@@ -194,3 +194,30 @@ def penetration_loss(sdf_values: torch.Tensor, region: torch.Tensor | None = Non
         inside = inside & region
     w = inside.to(depth.dtype)
     return ((depth * w).sum(dim=1) / w.sum(dim=1).clamp(min=1.0)).mean()
+
+
+def attraction_loss(sdf_values: torch.Tensor, region: torch.Tensor, reach_m: float) -> torch.Tensor:
+    """L_attract per sample: the mean distance to the object's surface of the region's vertices that lie outside
+    the object within ``reach_m`` of it (metres); 0 for a sample with none.
+
+    Ours, not the paper's: it pulls the predicted contact region onto the surface, the hand-to-object counterpart
+    of GraspTTA's contact term (which pulls the object points within 2 cm of the hand onto the hand's contact
+    vertices). Beside L_pene, which pushes the inside vertices out, it keeps the fingers on the object.
+
+    Args:
+        sdf_values: (B, V) float, metres, the object's signed distance at each hand vertex (negative inside; +inf
+            where it was not looked up).
+        region: (B, V) bool: the vertices that should touch (the contact region).
+        reach_m: metres: vertices farther than this are not pulled (a wrongly predicted contact far from the
+            object does not drag the hand).
+
+    Returns:
+        (B,) float, metres.
+    """
+    check_shape("sdf_values", sdf_values, ("B", "V"))
+    check_shape("region", region, tuple(sdf_values.shape))
+    if not reach_m > 0:
+        raise ValueError(f"reach_m: expected > 0 metres, got {reach_m}")
+    near = region & (sdf_values > 0) & (sdf_values < reach_m)
+    dist = torch.where(near, sdf_values, torch.zeros_like(sdf_values))
+    return dist.sum(dim=1) / near.sum(dim=1).clamp(min=1).to(sdf_values.dtype)
