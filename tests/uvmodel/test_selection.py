@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from graspeval.files import sha256_file
 from uvmodel.infer import benchmark
 from uvmodel.infer.benchmark import BenchmarkConfig, BenchmarkError
 from uvmodel.infer.benchmark_stats import _shown_selection
@@ -157,7 +158,19 @@ def test_benchmark_takes_a_valid_record_and_says_which_split_chose_what(splits, 
     entry = doc["settings"]["refine"]
     assert entry["chosen_on"]["gt_sha256"] == splits["last"]["gt_sha256"] and entry["rule"] == "r"
     assert doc["settings"]["fit"] == {"value": "", "chosen_on": None, "source": "uvmodel fit's defaults"}
-    assert doc["settings"]["checkpoints"]["chosen_on"] is None
+    assert doc["settings"]["checkpoints"]["chosen_on"] is None and "same_graspvae" not in entry
+    # a record made with another GraspVAE: used, and the table says so
+    other = write_selection(tmp_path / "vae.json", {"refine": {"value": "lr=0.01", "chosen_on": splits["last"],
+                                                               "vae_sha256": "0" * 64}})
+    _, odoc = benchmark._resolve(BenchmarkConfig(selection=(str(other),)), test_data, test_data / "gt.npz", MODELS,
+                                 False)
+    assert odoc["settings"]["refine"]["same_graspvae"] is False
+    same = write_selection(tmp_path / "same.json", {"refine": {"value": "lr=0.01", "chosen_on": splits["last"],
+                                                              "vae_sha256": sha256_file(MODELS["graspvae"])}})
+    _, sdoc = benchmark._resolve(BenchmarkConfig(selection=(str(same),)), test_data, test_data / "gt.npz", MODELS,
+                                 False)
+    assert sdoc["settings"]["refine"]["same_graspvae"] is True
+    assert "chosen with another GraspVAE checkpoint" in "\n".join(_selection_lines(_shown_selection(tmp_path, odoc)))
     # the same setting written otherwise is the same setting; another is refused
     same = BenchmarkConfig(selection=(str(rec),), refine="region=proximity,max_steps=7,lr=1e-2")
     assert benchmark._resolve(same, test_data, test_data / "gt.npz", MODELS, False)[0].refine == config.refine

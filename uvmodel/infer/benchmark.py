@@ -413,6 +413,8 @@ def _resolve(config: BenchmarkConfig, data: Path, gt: Path, models: Mapping[str,
                                      f"{entry['chosen_on']['data']}; give one or the other")
             values[name] = picked
             settings[name] = _chosen_entry(entry, picked)
+            if name == "refine" and "vae_sha256" in entry:  # a refinement is chosen for one GraspVAE
+                settings[name]["same_graspvae"] = not trained and entry["vae_sha256"] == sha256_file(models["graspvae"])
         else:
             values[name] = default if given is None else given
             settings[name] = {"value": values[name], "chosen_on": None,

@@ -261,6 +261,8 @@ def _selection_lines(selection: Mapping[str, Any] | None) -> list[str]:
             text += f": {entry['rule_text']}" if entry.get("rule_text") else ""
             text += f" (criterion: {', '.join(entry['criterion'])}; {entry['sd']})" if entry.get("criterion") else ""
             text += f"; record `{entry['file']}`." if entry.get("file") else "."
+            if entry.get("same_graspvae") is False:
+                text += " It was chosen with another GraspVAE checkpoint than this table's (sha256 differs)."
         else:
             text = (f"- {words}: {_setting_value(entry['value'])} ({entry.get('source', 'given')}); no selection "
                     "record names the split that chose it.")
