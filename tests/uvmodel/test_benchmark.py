@@ -34,6 +34,16 @@ def test_options_parse_by_field_type_and_name_mistakes():
         parse_options("limits=1", FitConfig, "--fit")
 
 
+def test_a_setting_off_the_papers_objective_gets_the_papers_objective_as_its_own_row():
+    """The paper's-objective row keeps the optimiser (lr, tol, max_steps, optimizer) and resets the objective."""
+    from uvmodel.infer.benchmark import TABLE_REFINE, paper_refine
+
+    assert paper_refine(TABLE_REFINE) == "lr=0.01,max_steps=100"
+    assert paper_refine("") is None and paper_refine("lr=1e-2,max_steps=7,optimizer=sgd") is None  # already it
+    assert paper_refine("w_attract=1,stop=clear") == ""  # the paper's own setting: RefineConfig's defaults
+    assert paper_refine("max_steps=0,region=proximity") is None  # no step: both decode z_0
+
+
 def test_models_folder_needs_one_checkpoint_per_model(tmp_path):
     found = find_models(Path("assets/models"), "cpu")
     assert sorted(found) == ["graspvae", "handonly", "manocnn", "rgb2uv"]
@@ -184,7 +194,7 @@ def tiny_run(tmp_path_factory, isolated_cache):
 def test_tiny_benchmark_writes_every_row_from_graspeval(tiny_run):
     out, config, extra, doc = tiny_run
     names = [r["row"] for r in doc["rows"]]
-    assert names == [r.key for r in ROWS] + ["noisy"]
+    assert names == [r.key for r in ROWS] + ["handobject_paper", "noisy"]
     for name in names:  # each row is graspeval's own run: the table's value is its metrics.json value
         metrics = json.loads((out / "evals" / name / "metrics.json").read_text())
         row = next(r for r in doc["rows"] if r["row"] == name)
@@ -229,7 +239,12 @@ def test_tiny_benchmark_writes_every_row_from_graspeval(tiny_run):
     assert "Its training split and the test split overlap: both are (subsets of)" in md
     assert (out / "table.png").stat().st_size > 10_000
     csv_rows = (out / "table.csv").read_text().splitlines()
-    assert csv_rows[0].startswith("row,source,mpjpe_cm") and len(csv_rows) == 1 + 7 + 6
+    assert csv_rows[0].startswith("row,source,mpjpe_cm") and len(csv_rows) == 1 + 8 + 6
+    # the setting is not the paper's objective: its row refines with the same optimiser on L_KL + L_pene (contact)
+    assert doc["refine_paper"] == "lr=0.01,max_steps=3"
+    paper = json.loads((out / "rows" / "handobject_paper" / "refine.json").read_text())["settings"]
+    assert (paper["lr"], paper["max_steps"], paper["region"], paper["w_kl"], paper["w_attract"]) == (0.01, 3, "contact", 1.0, 0.0)
+    assert "Hand+Object's setting is not the paper's objective" in md and "| Hand+Object, paper's objective |" in md
 
 
 def test_rerun_keeps_every_step_and_other_settings_are_refused(tiny_run):
@@ -237,7 +252,7 @@ def test_rerun_keeps_every_step_and_other_settings_are_refused(tiny_run):
     stamp = {p: p.stat().st_mtime_ns for p in (out / "rows").glob("*/pred.npz")}
     lines = []
     again = run_benchmark(DEMO, None, out, config, extra=extra, log=lines.append)
-    assert all("done before, kept" in line for line in lines) and len(lines) == 5 + 5 + 7
+    assert all("done before, kept" in line for line in lines) and len(lines) == 6 + 5 + 8
     assert {p: p.stat().st_mtime_ns for p in (out / "rows").glob("*/pred.npz")} == stamp
     strip = lambda d: {k: v for k, v in d.items() if k != "seconds"}  # noqa: E731
     assert json.dumps(strip(again), sort_keys=True) == json.dumps(strip(doc), sort_keys=True)
@@ -263,7 +278,7 @@ def test_interrupted_step_is_redone(tiny_run, tmp_path):
     redone = next(r for r in again["rows"] if r["row"] == "handonly")
     before = next(r for r in doc["rows"] if r["row"] == "handonly")
     assert redone["cells"]["mpjpe_cm"]["value"] == before["cells"]["mpjpe_cm"]["value"]  # deterministic
-    assert sum("done before" in line for line in lines) == 17 - 2
+    assert sum("done before" in line for line in lines) == 19 - 2
 
 
 def test_cli_user_mistakes_exit_2_without_traceback(tmp_path):

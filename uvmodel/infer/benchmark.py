@@ -1,6 +1,8 @@
 """`uvmodel benchmark`: the paper's Table 1 on a synthetic test split, from the checkpoints to the table.
 
-Rows (``ROWS``): the dataset's ground truth, MANO CNN, MANO Fit, RGB2UV, Hand Only and Hand+Object, plus any
+Rows (``ROWS``): the dataset's ground truth, MANO CNN, MANO Fit, RGB2UV, Hand Only and Hand+Object, then, when
+Hand+Object's setting is not the paper's objective, Hand+Object with the paper's objective on the same optimiser
+(``PAPER_OBJECTIVE_ROW``, ``paper_refine``), plus any
 ``--extra NAME=FILE`` reference rows (e.g. the demo split's noisy predictions). Every number comes from
 ``graspeval evaluate`` (simulation and MuJoCo cross-check included) and every interval from graspeval's
 paired bootstrap (``graspeval compare``). This module schedules the work (the steps and their runner);
@@ -49,12 +51,13 @@ from graspeval.evaluate import EvaluateConfig, evaluate
 from graspeval.files import atomic_write_text, sha256_file
 from graspeval.io.schema import read_hand_set, write_hand_set
 from graspeval.runner.pool import Task, TaskOutcome, run_tasks
-from uvmodel.infer.benchmark_stats import BENCHMARK_FORMAT, ROW_LABEL, ROWS, SELECTABLE, build_table
+from uvmodel.infer.benchmark_stats import (BENCHMARK_FORMAT, PAPER_OBJECTIVE_ROW, ROW_LABEL, ROWS, SELECTABLE,
+                                           build_table)
 from uvmodel.infer.benchmark_table import write_table
 from uvmodel.infer.fit import FitConfig, run_fit
 from uvmodel.infer.predict import run_predict
-from uvmodel.infer.records import SD_REPLICATES, cast_option, changed_keys
-from uvmodel.infer.refine import RefineConfig, run_refine
+from uvmodel.infer.records import SD_REPLICATES, cast_option, changed_keys, options_text
+from uvmodel.infer.refine import RefineConfig, paper_objective, run_refine
 from uvmodel.infer.selection import SelectionError, read_selection, refuse_test_split, split_fingerprint, split_overlap
 from uvmodel.train import commands
 
@@ -273,12 +276,17 @@ def _plan(out: Path, data: Path, gt: Path, models: dict[str, Path], extra: Mappi
     steps.append(Step("fit manofit", "fit", dict(pred=str(rows / "rgb2uv" / "pred.npz"), data=str(data),
                                                  folder=str(rows / "manofit"), fit=config.fit, batch_size=bs),
                       ("predict rgb2uv",), rows / "manofit" / "pred.npz"))
-    for row, kind, setting in (("handobject", "graspvae", config.refine), ("handonly", "handonly", "")):
+    paper = paper_refine(config.refine)
+    refined = [("handobject", "graspvae", config.refine), ("handonly", "handonly", "")]
+    if paper is not None:
+        refined.append((PAPER_OBJECTIVE_ROW.key, "graspvae", paper))
+    for row, kind, setting in refined:
         steps.append(Step(f"refine {row}", "refine", dict(
             vae=str(models[kind]), maps=str(rows / "rgb2uv" / "maps.npz"), data=str(data), folder=str(rows / row),
             refine=setting, batch_size=bs), ("predict rgb2uv",) + model_deps[kind], rows / row / "pred.npz"))
     preds = {"gt": (gt, ())}
-    for row in ("manocnn", "manofit", "rgb2uv", "handonly", "handobject"):
+    made = ("manocnn", "manofit", "rgb2uv", "handonly", "handobject") + ((PAPER_OBJECTIVE_ROW.key,) if paper is not None else ())
+    for row in made:
         maker = next(s.name for s in steps if s.done == rows / row / "pred.npz")
         preds[row] = (rows / row / "pred.npz", (maker,))
     for name, path in extra.items():
@@ -442,6 +450,14 @@ def _resolve(config: BenchmarkConfig, data: Path, gt: Path, models: Mapping[str,
     return replace(config, **values), doc
 
 
+def paper_refine(refine: str) -> str | None:
+    """The refine options of the paper's-objective row (``refine``'s optimiser on L_KL + L_pene over the contact
+    region, ``uvmodel.infer.refine.paper_objective``), or None when ``refine`` is that objective already."""
+    config = parse_options(refine, RefineConfig, "--refine")
+    paper = paper_objective(config)
+    return None if paper == config or config.max_steps == 0 else options_text(paper)  # 0 steps: both decode z_0
+
+
 def _chosen_entry(entry: Mapping[str, Any], value: Any) -> dict[str, Any]:
     """A selection record's entry as table.json keeps it (the candidates stay in the record)."""
     keep = ("chosen_on", "rule", "rule_text", "criterion", "sd", "reference", "file")
@@ -507,7 +523,8 @@ def run_benchmark(data: Path, models_dir: Path | None, out: Path, config: Benchm
     if seconds:
         timings["wall (last run)"] = round(time.perf_counter() - t0, 1)
     atomic_write_text(path, json.dumps({**record, "seconds": timings}, indent=1) + "\n")
-    names = [r.key for r in ROWS] + list(extra)
-    doc = build_table(out, names, config, models, data, selection)
+    paper = paper_refine(config.refine)
+    names = [r.key for r in ROWS] + ([PAPER_OBJECTIVE_ROW.key] if paper is not None else []) + list(extra)
+    doc = build_table(out, names, config, models, data, selection, paper)
     write_table(out, doc)  # no timings in the table: the same inputs give the same files (benchmark.json has them)
     return {**doc, "seconds": timings}

@@ -18,7 +18,8 @@ from graspeval.report.rundir import METRIC_BY_KEY, load_run
 from uvmodel.infer.selection import shown_split
 
 __all__ = ["ALIGNED", "BENCHMARK_FORMAT", "CHECK_KEYS", "COLUMNS", "PAPER_CONTACT_IOU", "PAPER_DEXYCB", "PAPER_KEYS",
-           "PATTERN_PAIRS", "ROWS", "ROW_LABEL", "Row", "SELECTABLE", "build_table", "count_checks", "pattern_checks"]
+           "PAPER_OBJECTIVE_ROW", "PATTERN_PAIRS", "ROWS", "ROW_LABEL", "Row", "SELECTABLE", "build_table", "count_checks",
+           "pattern_checks"]
 
 BENCHMARK_FORMAT = "uvmodel-benchmark/1"
 
@@ -39,7 +40,10 @@ ROWS: tuple[Row, ...] = (
     Row("handonly", "Hand Only"),
     Row("handobject", "Hand+Object"),
 )
-ROW_LABEL = {r.key: r.label for r in ROWS}
+# Beside Hand+Object when its setting is not the paper's objective: the same optimiser on L_KL + L_pene over the
+# contact region (uvmodel.infer.refine.paper_objective), so the table shows what the paper's own objective does.
+PAPER_OBJECTIVE_ROW = Row("handobject_paper", "Hand+Object, paper's objective")
+ROW_LABEL = {r.key: r.label for r in ROWS + (PAPER_OBJECTIVE_ROW,)}
 
 # (metrics.json key, column title, unit, format): pose accuracy both ways (absolute, camera frame; Procrustes-aligned,
 # FreiHAND's align_w_scale), then the paper's physics columns, then ours.
@@ -81,12 +85,13 @@ def _mean_ci(values: Mapping[str, float], n_boot: int, seed: int) -> dict[str, A
 
 
 def build_table(out: Path, names: Sequence[str], config, models: Mapping[str, Path],
-                config_data: Path, selection: Mapping[str, Any] | None = None) -> dict[str, Any]:
+                config_data: Path, selection: Mapping[str, Any] | None = None,
+                paper_refine: str | None = None) -> dict[str, Any]:
     """Load every row's evaluation, run graspeval compare (baseline RGB2UV), collect values and intervals.
 
     config: the run's ``BenchmarkConfig`` (its n_boot, seed, n, refine and fit are read). selection: which split
     chose each setting (``uvmodel.infer.benchmark._resolve``'s document, machine paths in it; shown here as the
-    table shows paths).
+    table shows paths). paper_refine: the refine options of the paper's-objective row when there is one.
     """
     runs = {name: load_run(out / "evals" / name) for name in names}
     order = ["rgb2uv"] + [n for n in names if n != "rgb2uv"]
@@ -121,6 +126,7 @@ def build_table(out: Path, names: Sequence[str], config, models: Mapping[str, Pa
         "data": _shown_path(out, Path(config_data)), "subset": "" if config.n is None else f", first {config.n} samples",
         "models": {k: _shown_path(out, p) for k, p in models.items()},
         "refine": config.refine, "fit": config.fit or "FitConfig defaults",
+        "refine_paper": paper_refine,
         "simulated": all(r.simulated for r in runs.values()),
         "protocol": runs["rgb2uv"].metrics.get("protocol", {}).get("simulation"),
         # which protocol the SD columns come from and whether published SD compares with them

@@ -11,8 +11,8 @@ from typing import Any, Mapping
 from graspeval.files import atomic_write_text
 from graspeval.paths import MODELS_DIR
 from graspeval.physics.provenance import sd_statement
-from uvmodel.infer.benchmark_stats import (CHECK_KEYS, COLUMNS, PAPER_CONTACT_IOU, ROW_LABEL, SELECTABLE,
-                                           count_checks, pattern_checks)
+from uvmodel.infer.benchmark_stats import (CHECK_KEYS, COLUMNS, PAPER_CONTACT_IOU, PAPER_OBJECTIVE_ROW, ROW_LABEL,
+                                           SELECTABLE, count_checks, pattern_checks)
 
 __all__ = ["TABLE_NOTES", "read_notes", "write_table"]
 
@@ -132,7 +132,7 @@ def _markdown(doc: Mapping[str, Any]) -> str:
         f"Test split: `{doc['data']}`{doc['subset']} ({n} synthetic images of the bundled open hand holding the 21 YCB objects "
         "of DexYCB). Checkpoints: " + ", ".join(f"`{p}`" for p in doc["models"].values()) + ".",
         f"Hand+Object: `uvmodel refine` with `{doc['refine']}`; Hand Only: its VAE's decode of z_0; MANO Fit: "
-        f"`uvmodel fit` ({doc['fit']}).", "", *_selection_lines(doc.get("selection")),
+        f"`uvmodel fit` ({doc['fit']}).", *_paper_objective_lines(doc), "", *_selection_lines(doc.get("selection")),
         f"Every number is `graspeval evaluate`'s (SD: the `{_sd_protocol(doc)}` pybullet protocol; SD MuJoCo: the "
         "cross-check on convex hand parts), every interval graspeval's seeded paired bootstrap (95 %, "
         f"{doc['bootstrap']['n_boot']} resamples): [low, high] of the row's mean. The rows in *italics* are the "
@@ -236,6 +236,15 @@ def _counts_line(counts: Mapping[str, Mapping[str, int]]) -> str:
             f"({a['held_without_manofit']} of the {a['judged_without_manofit']} without MANO Fit); with the "
             f"Procrustes-aligned ones {p['held']} of {p['judged']} ({p['held_without_manofit']} of "
             f"{p['judged_without_manofit']}).")
+
+
+def _paper_objective_lines(doc: Mapping[str, Any]) -> list[str]:
+    """One sentence when Hand+Object's setting is not the paper's objective and the table has its row."""
+    if doc.get("refine_paper") is None:
+        return []
+    return [f"Hand+Object's setting is not the paper's objective (L_KL + L_pene over the predicted contact region, "
+            f"weights 1, no attraction, the tol stop): the row *{ROW_LABEL[PAPER_OBJECTIVE_ROW.key]}* refines with "
+            f"{_setting_value(doc['refine_paper'])}, the same optimiser on the paper's objective."]
 
 
 def _setting_value(value: Any) -> str:

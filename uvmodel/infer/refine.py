@@ -23,7 +23,8 @@ from uvmodel.train.graspvae_task import VAEDataset, VAETask
 from uvmodel.uv import SynthReader
 from uvmodel.uv.maps_file import load_maps
 
-__all__ = ["OPTIMIZERS", "REGIONS", "STOPS", "RefineConfig", "RefineResult", "load_vae", "refine_batch", "run_refine"]
+__all__ = ["OPTIMIZERS", "REGIONS", "STOPS", "RefineConfig", "RefineResult", "load_vae", "paper_objective", "refine_batch",
+           "run_refine"]
 
 OPTIMIZERS = ("adam", "sgd", "lbfgs")
 REGIONS = ("contact", "proximity", "all")
@@ -86,6 +87,13 @@ class RefineConfig:
                              f"{self.attract_reach_m}, {self.touch_m}")
         if not self.lr > 0 or self.max_steps < 0 or self.tol < 0:
             raise ValueError(f"lr > 0, max_steps >= 0, tol >= 0 expected, got {self.lr}, {self.max_steps}, {self.tol}")
+
+
+def paper_objective(config: RefineConfig) -> RefineConfig:
+    """``config``'s optimiser (optimizer, lr, tol, max_steps, seed) on the paper's objective: L_KL + L_pene with
+    weights 1 over the contact region, no attraction, the tol stop (the other options at their defaults)."""
+    return RefineConfig(lr=config.lr, tol=config.tol, max_steps=config.max_steps, optimizer=config.optimizer,
+                        seed=config.seed)
 
 
 @dataclass
