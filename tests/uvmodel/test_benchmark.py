@@ -36,7 +36,7 @@ def test_options_parse_by_field_type_and_name_mistakes():
 
 def test_a_setting_off_the_papers_objective_gets_the_papers_objective_as_its_own_row():
     """The paper's-objective row keeps the optimiser (lr, tol, max_steps, optimizer) and resets the objective."""
-    from uvmodel.infer.benchmark import TABLE_REFINE, paper_refine
+    from uvmodel.infer.benchmark_settings import TABLE_REFINE, paper_refine
 
     assert paper_refine(TABLE_REFINE) == "lr=0.01,max_steps=100"
     assert paper_refine("") is None and paper_refine("lr=1e-2,max_steps=7,optimizer=sgd") is None  # already it

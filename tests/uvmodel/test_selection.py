@@ -15,6 +15,7 @@ import pytest
 
 from graspeval.files import sha256_file
 from uvmodel.infer import benchmark
+from uvmodel.infer.benchmark_settings import resolve_settings
 from uvmodel.infer.benchmark import BenchmarkConfig, BenchmarkError
 from uvmodel.infer.benchmark_stats import _shown_selection
 from uvmodel.infer.benchmark_table import _selection_lines
@@ -152,8 +153,8 @@ def test_benchmark_takes_a_valid_record_and_says_which_split_chose_what(splits, 
     gt = DEMO / "gt.npz"
     # a first-50 test split against a record chosen on the other 55: accepted, the record's refine is used
     test_data = splits["root"] / "first"
-    config, doc = benchmark._resolve(BenchmarkConfig(selection=(str(rec),)), test_data, test_data / "gt.npz",
-                                     MODELS, False)
+    config, doc = resolve_settings(BenchmarkConfig(selection=(str(rec),)), test_data, test_data / "gt.npz",
+                                   MODELS, False)
     assert config.refine == "lr=0.01,max_steps=7,region=proximity" and config.fit == ""
     entry = doc["settings"]["refine"]
     assert entry["chosen_on"]["gt_sha256"] == splits["last"]["gt_sha256"] and entry["rule"] == "r"
@@ -162,26 +163,26 @@ def test_benchmark_takes_a_valid_record_and_says_which_split_chose_what(splits, 
     # a record made with another GraspVAE: used, and the table says so
     other = write_selection(tmp_path / "vae.json", {"refine": {"value": "lr=0.01", "chosen_on": splits["last"],
                                                                "vae_sha256": "0" * 64}})
-    _, odoc = benchmark._resolve(BenchmarkConfig(selection=(str(other),)), test_data, test_data / "gt.npz", MODELS,
-                                 False)
+    _, odoc = resolve_settings(BenchmarkConfig(selection=(str(other),)), test_data, test_data / "gt.npz", MODELS,
+                               False)
     assert odoc["settings"]["refine"]["same_graspvae"] is False
     same = write_selection(tmp_path / "same.json", {"refine": {"value": "lr=0.01", "chosen_on": splits["last"],
                                                               "vae_sha256": sha256_file(MODELS["graspvae"])}})
-    _, sdoc = benchmark._resolve(BenchmarkConfig(selection=(str(same),)), test_data, test_data / "gt.npz", MODELS,
-                                 False)
+    _, sdoc = resolve_settings(BenchmarkConfig(selection=(str(same),)), test_data, test_data / "gt.npz", MODELS,
+                               False)
     assert sdoc["settings"]["refine"]["same_graspvae"] is True
     assert "chosen with another GraspVAE checkpoint" in "\n".join(_selection_lines(_shown_selection(tmp_path, odoc)))
     # the same setting written otherwise is the same setting; another is refused
     same = BenchmarkConfig(selection=(str(rec),), refine="region=proximity,max_steps=7,lr=1e-2")
-    assert benchmark._resolve(same, test_data, test_data / "gt.npz", MODELS, False)[0].refine == config.refine
+    assert resolve_settings(same, test_data, test_data / "gt.npz", MODELS, False)[0].refine == config.refine
     with pytest.raises(BenchmarkError, match="give one or the other"):
-        benchmark._resolve(BenchmarkConfig(selection=(str(rec),), refine="lr=0.1"), test_data, test_data / "gt.npz",
-                           MODELS, False)
+        resolve_settings(BenchmarkConfig(selection=(str(rec),), refine="lr=0.1"), test_data, test_data / "gt.npz",
+                         MODELS, False)
     # a record of checkpoints must name the ones used (by sha256)
     write_selection(tmp_path / "ck.json", {"checkpoints": {"value": {"graspvae": "0" * 64}, "chosen_on": splits["last"]}})
     with pytest.raises(BenchmarkError, match=r"not the ones this run uses \(graspvae differ\)"):
-        benchmark._resolve(BenchmarkConfig(selection=(str(tmp_path / "ck.json"),)), test_data, test_data / "gt.npz",
-                           MODELS, False)
+        resolve_settings(BenchmarkConfig(selection=(str(tmp_path / "ck.json"),)), test_data, test_data / "gt.npz",
+                         MODELS, False)
     # the table's words come from the record, not from a claim: chosen on the other split, and nothing for the rest
     lines = _selection_lines(_shown_selection(tmp_path, doc))
     text = "\n".join(lines)
@@ -190,7 +191,7 @@ def test_benchmark_takes_a_valid_record_and_says_which_split_chose_what(splits, 
     assert "- MANO Fit's options: the defaults (uvmodel fit's defaults); no selection record names" in text
     assert "never used" not in text
     # without a record, the table says that nothing is recorded
-    _, bare = benchmark._resolve(BenchmarkConfig(), DEMO, gt, MODELS, False)
+    _, bare = resolve_settings(BenchmarkConfig(), DEMO, gt, MODELS, False)
     assert bare["settings"]["refine"]["value"] == benchmark.TABLE_REFINE
     text = "\n".join(_selection_lines(_shown_selection(tmp_path, bare)))
     assert "No setting of this table comes with a selection record" in text

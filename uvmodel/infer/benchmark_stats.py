@@ -90,7 +90,7 @@ def build_table(out: Path, names: Sequence[str], config, models: Mapping[str, Pa
     """Load every row's evaluation, run graspeval compare (baseline RGB2UV), collect values and intervals.
 
     config: the run's ``BenchmarkConfig`` (its n_boot, seed, n, refine and fit are read). selection: which split
-    chose each setting (``uvmodel.infer.benchmark._resolve``'s document, machine paths in it; shown here as the
+    chose each setting (``uvmodel.infer.benchmark_settings.resolve_settings``'s document, machine paths in it; shown here as the
     table shows paths). paper_refine: the refine options of the paper's-objective row when there is one.
     """
     runs = {name: load_run(out / "evals" / name) for name in names}
