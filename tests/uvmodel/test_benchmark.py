@@ -34,6 +34,16 @@ def test_options_parse_by_field_type_and_name_mistakes():
         parse_options("limits=1", FitConfig, "--fit")
 
 
+def test_a_setting_off_the_papers_objective_gets_the_papers_objective_as_its_own_row():
+    """The paper's-objective row keeps the optimiser (lr, tol, max_steps, optimizer) and resets the objective."""
+    from uvmodel.infer.benchmark_settings import TABLE_REFINE, paper_refine
+
+    assert paper_refine(TABLE_REFINE) == "lr=0.01,max_steps=100"
+    assert paper_refine("") is None and paper_refine("lr=1e-2,max_steps=7,optimizer=sgd") is None  # already it
+    assert paper_refine("w_attract=1,stop=clear") == ""  # the paper's own setting: RefineConfig's defaults
+    assert paper_refine("max_steps=0,region=proximity") is None  # no step: both decode z_0
+
+
 def test_models_folder_needs_one_checkpoint_per_model(tmp_path):
     found = find_models(Path("assets/models"), "cpu")
     assert sorted(found) == ["graspvae", "handonly", "manocnn", "rgb2uv"]
@@ -67,6 +77,33 @@ def test_pattern_checks_follow_the_paired_intervals():
     assert checks[("manofit-rgb2uv", "pd_mm")]["observed"] == "higher" and not checks[("manofit-rgb2uv", "pd_mm")]["holds"]
     assert checks[("rgb2uv", "contact_iou")]["holds"] is True
     assert checks[("manocnn-rgb2uv", "sd_cm")]["paper"] == "-20 %"  # 3.28 vs 4.08 in PAPER.md
+
+
+def test_pose_claims_are_checked_on_both_alignments_and_counted_once_per_alignment():
+    """A claim about MPJPE / MPVPE is checked on the absolute and on the Procrustes-aligned variant (the paper does
+    not say which it used), each beside the paper's one change; each alignment counts the paper's 28 claims once."""
+    from uvmodel.infer.benchmark_stats import CHECK_KEYS, count_checks
+
+    def ci(low, high):
+        return {"mean": (low + high) / 2, "low": low, "high": high, "rel": -0.1}
+    pairs = {p: {k: ci(-2.0, -1.0) for k in CHECK_KEYS} for p in
+             ("rgb2uv-handonly", "rgb2uv-handobject", "manocnn-rgb2uv", "manofit-rgb2uv", "manocnn-handonly",
+              "manofit-handonly")}
+    pairs["rgb2uv-handonly"]["mpjpe_cm"] = ci(0.1, 0.2)       # absolute: Hand Only worse
+    pairs["rgb2uv-handonly"]["pa_mpjpe_cm"] = ci(-0.2, -0.1)  # aligned: Hand Only better
+    pairs["manofit-rgb2uv"]["pa_mpvpe_cm"] = ci(-0.1, 0.1)    # n.s. on the aligned only, with MANO Fit
+    checks = pattern_checks({"paired": pairs, "rows": [{"row": "rgb2uv", "cells": {"contact_iou": {"value": 0.7}}}]})
+    by = {(c["pair"], c["metric"]): c for c in checks}
+    assert len(checks) == 40 and by[("rgb2uv-handonly", "pa_mpjpe_cm")]["alignment"] == "procrustes"
+    assert not by[("rgb2uv-handonly", "mpjpe_cm")]["holds"] and by[("rgb2uv-handonly", "pa_mpjpe_cm")]["holds"]
+    assert by[("rgb2uv-handonly", "pa_mpjpe_cm")]["paper"] == by[("rgb2uv-handonly", "mpjpe_cm")]["paper"] == "-9 %"
+    assert by[("manofit-rgb2uv", "pa_mpvpe_cm")]["reason"] == "manofit_pose"
+    assert by[("rgb2uv-handobject", "pd_mm")]["alignment"] is None
+    counts = count_checks(checks)
+    # absolute: all but the handonly MPJPE and the trade claims (lower where "higher" is claimed: 2 of them)
+    assert counts["absolute"] == {"held": 25, "judged": 28, "held_without_manofit": 15, "judged_without_manofit": 18}
+    assert counts["procrustes"] == {"held": 25, "judged": 28, "held_without_manofit": 16,
+                                    "judged_without_manofit": 18}
 
 
 def test_an_sd_verdict_within_its_simulation_noise_of_the_edge_is_not_robust():
@@ -157,13 +194,13 @@ def tiny_run(tmp_path_factory, isolated_cache):
 def test_tiny_benchmark_writes_every_row_from_graspeval(tiny_run):
     out, config, extra, doc = tiny_run
     names = [r["row"] for r in doc["rows"]]
-    assert names == [r.key for r in ROWS] + ["noisy"]
+    assert names == [r.key for r in ROWS] + ["handobject_paper", "noisy"]
     for name in names:  # each row is graspeval's own run: the table's value is its metrics.json value
         metrics = json.loads((out / "evals" / name / "metrics.json").read_text())
         row = next(r for r in doc["rows"] if r["row"] == name)
         assert metrics["n_samples"] == 4 and row["n_samples"] == 4
         assert metrics["sd_jitter"]["k"] == 1 and metrics["sd_noise_cm"] is not None  # replicated SD
-        for key in ("mpjpe_cm", "pd_mm", "sd_cm", "sd_mujoco_cm"):
+        for key in ("mpjpe_cm", "pa_mpjpe_cm", "mpvpe_cm", "pa_mpvpe_cm", "pd_mm", "sd_cm", "sd_mujoco_cm"):
             assert row["cells"][key]["value"] == metrics[key]
         ci = row["cells"]["pd_mm"]["ci"]
         assert ci["low"] <= metrics["pd_mm"] <= ci["high"]
@@ -186,9 +223,28 @@ def test_tiny_benchmark_writes_every_row_from_graspeval(tiny_run):
     assert doc["sd_provenance"]["protocol"] == "obman" and doc["sd_provenance"]["comparable_to_published"] is False
     assert "SD comes from protocol obman and is not comparable to published SD" in md
     assert str(out) not in md and str(Path.cwd()) not in md  # no machine paths in a committed table
+    # both alignments in the columns and the checks, each alignment's count stated
+    assert "| PA-MPJPE (cm) |" in md and "| PA-MPVPE (cm) |" in md
+    assert {c["metric"] for c in doc["checks"]} >= {"pa_mpjpe_cm", "pa_mpvpe_cm"}
+    assert doc["check_counts"]["absolute"]["judged"] == doc["check_counts"]["procrustes"]["judged"] == 28
+    assert "Counting each claim once: with absolute MPJPE and MPVPE" in md
+    # no selection record: the table says which split chose nothing, and that the models saw the test samples
+    sel = doc["selection"]
+    assert sel["test_split"]["n_samples"] == 105 and "sample_hashes" not in sel["test_split"]
+    assert sel["settings"]["refine"] == {"value": config.refine, "chosen_on": None,
+                                         "source": "--refine on the command line"}
+    assert sel["settings"]["checkpoints"]["train_data_overlap"].startswith("both are (subsets of)")
+    assert "never used for training or for choosing a setting" not in md
+    assert "No setting of this table comes with a selection record" in md
+    assert "Its training split and the test split overlap: both are (subsets of)" in md
     assert (out / "table.png").stat().st_size > 10_000
     csv_rows = (out / "table.csv").read_text().splitlines()
-    assert csv_rows[0].startswith("row,source,mpjpe_cm") and len(csv_rows) == 1 + 7 + 6
+    assert csv_rows[0].startswith("row,source,mpjpe_cm") and len(csv_rows) == 1 + 8 + 6
+    # the setting is not the paper's objective: its row refines with the same optimiser on L_KL + L_pene (contact)
+    assert doc["refine_paper"] == "lr=0.01,max_steps=3"
+    paper = json.loads((out / "rows" / "handobject_paper" / "refine.json").read_text())["settings"]
+    assert (paper["lr"], paper["max_steps"], paper["region"], paper["w_kl"], paper["w_attract"]) == (0.01, 3, "contact", 1.0, 0.0)
+    assert "Hand+Object's setting is not the paper's objective" in md and "| Hand+Object, paper's objective |" in md
 
 
 def test_rerun_keeps_every_step_and_other_settings_are_refused(tiny_run):
@@ -196,7 +252,7 @@ def test_rerun_keeps_every_step_and_other_settings_are_refused(tiny_run):
     stamp = {p: p.stat().st_mtime_ns for p in (out / "rows").glob("*/pred.npz")}
     lines = []
     again = run_benchmark(DEMO, None, out, config, extra=extra, log=lines.append)
-    assert all("done before, kept" in line for line in lines) and len(lines) == 5 + 5 + 7
+    assert all("done before, kept" in line for line in lines) and len(lines) == 6 + 5 + 8
     assert {p: p.stat().st_mtime_ns for p in (out / "rows").glob("*/pred.npz")} == stamp
     strip = lambda d: {k: v for k, v in d.items() if k != "seconds"}  # noqa: E731
     assert json.dumps(strip(again), sort_keys=True) == json.dumps(strip(doc), sort_keys=True)
@@ -222,7 +278,7 @@ def test_interrupted_step_is_redone(tiny_run, tmp_path):
     redone = next(r for r in again["rows"] if r["row"] == "handonly")
     before = next(r for r in doc["rows"] if r["row"] == "handonly")
     assert redone["cells"]["mpjpe_cm"]["value"] == before["cells"]["mpjpe_cm"]["value"]  # deterministic
-    assert sum("done before" in line for line in lines) == 17 - 2
+    assert sum("done before" in line for line in lines) == 19 - 2
 
 
 def test_cli_user_mistakes_exit_2_without_traceback(tmp_path):

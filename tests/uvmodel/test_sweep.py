@@ -132,3 +132,68 @@ def test_cli_user_mistakes_exit_2_without_traceback(tiny_inputs, tmp_path):
         res = subprocess.run(base + extra, capture_output=True, text=True, env=env, cwd=REPO)
         assert res.returncode == 2 and message in res.stderr and "Traceback" not in res.stderr, res.stderr[-1500:]
     assert not (tmp_path / "s" / "settings").exists()  # nothing was refined
+
+
+def test_select_judges_every_setting_against_the_z0_decode_with_sd_and_writes_a_record(tiny_inputs, tmp_path):
+    """--select: the z_0 decode is added, each setting gets paired MPJPE and SD intervals against it (SD with both
+    runs' simulation noise), the planted worse setting is not chosen, and the record names the sweep's split, so
+    `uvmodel benchmark` refuses to score that split with it."""
+    from uvmodel.infer import benchmark
+    from uvmodel.infer.selection import RULE_NAME, read_selection
+
+    vae, maps, GT = tiny_inputs
+    out = tmp_path / "sel"
+    lines = []
+    result = run_sweep(vae, maps, DEMO, GT, out, parse_grid(["lr=1e-6,30"]), base=BASE, progress=False,
+                       log=lines.append, n_boot=200, sd_replicates=1, select=True)
+    assert any("the z_0 decode (max_steps=0)" in line and "added" in line for line in lines)
+    sel = result["selection"]
+    by = {c["label"]: c for c in sel["candidates"]}
+    assert set(by) == {"lr=1e-06", "lr=30", "max_steps=0"} and by["max_steps=0"]["d_mpjpe_cm"] is None
+    assert sel["rule"] == RULE_NAME and sel["criterion"] == ["pd_mm", "mpjpe_cm", "sd_cm"]
+    for label in ("lr=1e-06", "lr=30"):
+        assert by[label]["d_sd_cm"]["sim_noise"] > 0 and by[label]["d_mpjpe_cm"]["low"] <= by[label]["d_mpjpe_cm"]["high"]
+    chosen = min((c for c in sel["candidates"] if c["admissible"]), key=lambda c: (c["pd_mm"], c["mpjpe_cm"]))
+    assert sel["label"] == chosen["label"] != "lr=30" and sum(c["chosen"] for c in sel["candidates"]) == 1
+    assert by["lr=30"]["pd_mm"] > by["max_steps=0"]["pd_mm"]
+    # the value is `uvmodel benchmark --refine`'s text of the whole chosen setting (the sweep's base included)
+    assert benchmark.parse_options(sel["value"], RefineConfig, "--refine") == RefineConfig(**sel["config"])
+    assert RefineConfig(**sel["config"]).region == "all"
+    record = read_selection([out / "selection.json"])["refine"]
+    assert record["chosen_on"]["n_samples"] == 4 and record["chosen_on"]["data"] == str(DEMO.resolve())
+    assert "Selection (lowest-pd-no-worse-than-z0" in (out / "summary.md").read_text()
+    # chosen on (part of) the demo split: a benchmark of the demo split with this record is refused
+    with pytest.raises(benchmark.BenchmarkError, match="the same folder"):
+        benchmark.run_benchmark(DEMO, Path("assets/models"), tmp_path / "bench",
+                                benchmark.BenchmarkConfig(selection=(str(out / "selection.json"),)))
+
+
+def test_refine_options_are_recorded_and_sweepable(tiny_inputs, tmp_path):
+    """The attraction term and the stop rule are refine settings like any other: refine.json records them (from the
+    API and from `uvmodel refine`'s flags), trajectories.csv has the attraction column, a grid sweeps them."""
+    from uvmodel.infer.refine import run_refine
+
+    vae, maps, _ = tiny_inputs
+    config = RefineConfig(max_steps=3, region="all", w_attract=0.5, attract_reach_m=0.03, stop="clear", touch_m=0.001)
+    run_refine(vae, maps, DEMO, tmp_path / "api" / "refined.npz", config)
+    settings = json.loads((tmp_path / "api" / "refine.json").read_text())["settings"]
+    assert {k: settings[k] for k in ("w_attract", "attract_reach_m", "stop", "touch_m")} == {
+        "w_attract": 0.5, "attract_reach_m": 0.03, "stop": "clear", "touch_m": 0.001}
+    with (tmp_path / "api" / "trajectories.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert list(rows[0]) == ["sample_id", "step", "total", "kl", "pene_m", "deepest_m", "attract_m"]
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    res = subprocess.run([sys.executable, "-m", "uvmodel", "refine", "--vae", str(vae), "--maps", str(maps), "--data",
+                          str(DEMO), "--out", str(tmp_path / "cli" / "refined.npz"), "--max-steps", "2", "--region",
+                          "all", "--w-attract", "2", "--stop", "clear"], capture_output=True, text=True, env=env,
+                         cwd=REPO)
+    assert res.returncode == 0, res.stderr[-2000:]
+    settings = json.loads((tmp_path / "cli" / "refine.json").read_text())["settings"]
+    assert settings["w_attract"] == 2.0 and settings["stop"] == "clear" and settings["attract_reach_m"] == 0.02
+    res = subprocess.run([sys.executable, "-m", "uvmodel", "refine", "--vae", str(vae), "--maps", str(maps), "--data",
+                          str(DEMO), "--out", str(tmp_path / "bad" / "refined.npz"), "--stop", "never"],
+                         capture_output=True, text=True, env=env, cwd=REPO)
+    assert res.returncode == 2 and "stop: expected one of tol, clear" in res.stderr and "Traceback" not in res.stderr
+    grid = parse_grid(["w_attract=0,1", "stop=tol,clear"])
+    assert [s.label for s in settings_of(grid)][-1] == "w_attract=1 stop=clear"
+    assert settings_of(grid)[-1].config(BASE) == RefineConfig(max_steps=4, region="all", w_attract=1.0, stop="clear")

@@ -1,6 +1,8 @@
 """`uvmodel benchmark`: the paper's Table 1 on a synthetic test split, from the checkpoints to the table.
 
-Rows (``ROWS``): the dataset's ground truth, MANO CNN, MANO Fit, RGB2UV, Hand Only and Hand+Object, plus any
+Rows (``ROWS``): the dataset's ground truth, MANO CNN, MANO Fit, RGB2UV, Hand Only and Hand+Object, then, when
+Hand+Object's setting is not the paper's objective, Hand+Object with the paper's objective on the same optimiser
+(``PAPER_OBJECTIVE_ROW``, ``paper_refine``), plus any
 ``--extra NAME=FILE`` reference rows (e.g. the demo split's noisy predictions). Every number comes from
 ``graspeval evaluate`` (simulation and MuJoCo cross-check included) and every interval from graspeval's
 paired bootstrap (``graspeval compare``). This module schedules the work (the steps and their runner);
@@ -10,13 +12,18 @@ beside them, ``benchmark_table.TABLE_NOTES``).
 
 Folder layout (``out``)::
 
-    benchmark.json        inputs (checkpoints, ground truth, with sha256), settings, timings
+    benchmark.json        inputs (checkpoints, ground truth, selection records, with sha256), settings, timings
     data/                 only with --n: the first N samples of --data (index.json, gt.npz)
     train/<kind>/         only with --train: the training runs (and the RGB2UV maps the VAEs train on)
     rows/<row>/pred.npz   each method's schema v1 predictions (with the method's own record beside)
     evals/<row>/          each row's graspeval run folder (metrics.json, per_sample.csv, report.html)
     compare/              graspeval compare of every row against RGB2UV (compare.md, compare.html)
     table.md, table.json, table.csv, table.png
+
+Settings come from selection records (``--selection``, ``uvmodel.infer.selection``; resolved by
+``uvmodel.infer.benchmark_settings``): each names the split that chose a setting and the rule; the run is refused
+when a record's split is (part of) the test split, and table.json's "selection" says, for every setting (refine,
+fit, checkpoints), which split chose it, or that none is recorded.
 
 Resumable: a finished step (a row's predictions, an evaluation, a training) is kept, an unfinished one is
 redone (an evaluation resumes from its own store); a folder made from other inputs or settings is refused.
@@ -31,7 +38,7 @@ import os
 import shutil
 import time
 from contextlib import closing
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, Callable, Iterator, Mapping, Sequence
 
@@ -44,11 +51,13 @@ from graspeval.evaluate import EvaluateConfig, evaluate
 from graspeval.files import atomic_write_text, sha256_file
 from graspeval.io.schema import read_hand_set, write_hand_set
 from graspeval.runner.pool import Task, TaskOutcome, run_tasks
-from uvmodel.infer.benchmark_stats import BENCHMARK_FORMAT, ROW_LABEL, ROWS, build_table
+from uvmodel.infer.benchmark_settings import (TABLE_REFINE, BenchmarkError, paper_refine, parse_options,
+                                              resolve_settings)
+from uvmodel.infer.benchmark_stats import BENCHMARK_FORMAT, PAPER_OBJECTIVE_ROW, ROW_LABEL, ROWS, build_table
 from uvmodel.infer.benchmark_table import write_table
 from uvmodel.infer.fit import FitConfig, run_fit
 from uvmodel.infer.predict import run_predict
-from uvmodel.infer.records import SD_REPLICATES, cast_option, changed_keys
+from uvmodel.infer.records import SD_REPLICATES, changed_keys
 from uvmodel.infer.refine import RefineConfig, run_refine
 from uvmodel.train import commands
 
@@ -56,21 +65,15 @@ __all__ = ["BenchmarkConfig", "BenchmarkError", "TABLE_REFINE", "find_models", "
 
 MODEL_KINDS = ("rgb2uv", "manocnn", "graspvae", "handonly")
 ERR_STEP_DIED = "{step}: its worker process died ({how}); rerun the same command to resume (finished steps are kept)"
-# The refinement setting of the table: chosen on the validation split by lowest PD (reports/sweep/README.md, which
-# also measures the paper's own lr 1e-6).
-TABLE_REFINE = "lr=1e-2,max_steps=100,region=proximity,w_kl=1e-4"
-
-
-class BenchmarkError(ValueError):
-    """Inputs, options or a benchmark folder that cannot be used (the message names them)."""
-
-
 @dataclass(frozen=True)
 class BenchmarkConfig:
     """Options of a benchmark run.
 
-    refine: ``uvmodel refine`` options of Hand+Object (``RefineConfig`` fields, "name=value,..."); Hand Only
-        decodes z_0 (its VAE has no object to optimise against). fit: ``uvmodel fit`` options (``FitConfig``).
+    refine: ``uvmodel refine`` options of Hand+Object (``RefineConfig`` fields, "name=value,..."); None: the
+        selection record's, else TABLE_REFINE. Hand Only decodes z_0 (its VAE has no object to optimise against).
+        fit: ``uvmodel fit`` options (``FitConfig``); None: the selection record's, else FitConfig's defaults.
+    selection: selection records (``uvmodel.infer.selection``; `uvmodel sweep --select` writes one): the settings
+        they name are used, and recorded with the split that chose them; one chosen on the test split is refused.
     n: only the first n samples of the data (None: all). jobs: steps run at once (worker processes; 1: one after
         another in this process).
     workers: graspeval evaluate's processes per evaluation when jobs is 1. simulate: SD and the cross-check.
@@ -81,8 +84,9 @@ class BenchmarkConfig:
         ``epochs`` overrides the preset's.
     """
 
-    refine: str = TABLE_REFINE
-    fit: str = ""
+    refine: str | None = None
+    fit: str | None = None
+    selection: tuple[str, ...] = ()
     n: int | None = None
     jobs: int = 2
     workers: int = 2
@@ -96,28 +100,6 @@ class BenchmarkConfig:
     train_data: str | None = None
     val_data: str | None = None
     epochs: int | None = None
-
-
-def parse_options(text: str, cls: type, where: str) -> Any:
-    """``"lr=1e-2,max_steps=100"`` -> ``cls(lr=0.01, max_steps=100)`` (int, float, str fields only)."""
-    known = {f.name: f for f in fields(cls)}
-    defaults = cls()
-    values: dict[str, Any] = {}
-    for part in filter(None, (p.strip() for p in text.split(","))):
-        name, sep, value = (s.strip() for s in part.partition("="))
-        if not sep:
-            raise BenchmarkError(f"{where} {text!r}: expected NAME=VALUE pairs separated by commas")
-        if name not in known or not isinstance(getattr(defaults, name), (int, float, str)):
-            simple = [n for n in known if isinstance(getattr(defaults, n), (int, float, str))]
-            raise BenchmarkError(f"{where} {text!r}: unknown option {name!r}; expected one of {', '.join(simple)}")
-        try:
-            values[name] = cast_option(type(getattr(defaults, name)), name, value, f"{where} {text!r}")
-        except ValueError as exc:
-            raise BenchmarkError(str(exc)) from None
-    try:
-        return replace(defaults, **values)
-    except ValueError as exc:
-        raise BenchmarkError(f"{where} {text!r}: {exc}") from None
 
 
 def find_models(folder: Path, preset: str) -> dict[str, Path]:
@@ -262,12 +244,17 @@ def _plan(out: Path, data: Path, gt: Path, models: dict[str, Path], extra: Mappi
     steps.append(Step("fit manofit", "fit", dict(pred=str(rows / "rgb2uv" / "pred.npz"), data=str(data),
                                                  folder=str(rows / "manofit"), fit=config.fit, batch_size=bs),
                       ("predict rgb2uv",), rows / "manofit" / "pred.npz"))
-    for row, kind, setting in (("handobject", "graspvae", config.refine), ("handonly", "handonly", "")):
+    paper = paper_refine(config.refine)
+    refined = [("handobject", "graspvae", config.refine), ("handonly", "handonly", "")]
+    if paper is not None:
+        refined.append((PAPER_OBJECTIVE_ROW.key, "graspvae", paper))
+    for row, kind, setting in refined:
         steps.append(Step(f"refine {row}", "refine", dict(
             vae=str(models[kind]), maps=str(rows / "rgb2uv" / "maps.npz"), data=str(data), folder=str(rows / row),
             refine=setting, batch_size=bs), ("predict rgb2uv",) + model_deps[kind], rows / row / "pred.npz"))
     preds = {"gt": (gt, ())}
-    for row in ("manocnn", "manofit", "rgb2uv", "handonly", "handobject"):
+    made = ("manocnn", "manofit", "rgb2uv", "handonly", "handobject") + ((PAPER_OBJECTIVE_ROW.key,) if paper is not None else ())
+    for row in made:
         maker = next(s.name for s in steps if s.done == rows / row / "pred.npz")
         preds[row] = (rows / row / "pred.npz", (maker,))
     for name, path in extra.items():
@@ -363,7 +350,8 @@ def _record(data: Path, gt: Path, models: dict[str, Path] | None, extra: Mapping
             config: BenchmarkConfig) -> dict[str, Any]:
     doc = {"format": BENCHMARK_FORMAT, "data": str(data.resolve()), "gt_sha256": sha256_file(gt),
            "extra": {k: sha256_file(v) for k, v in extra.items()},
-           "settings": {k: v for k, v in asdict(config).items() if k not in ("jobs", "workers")}}
+           "settings": {k: v for k, v in asdict(config).items() if k not in ("jobs", "workers", "selection")},
+           "selection": {p: sha256_file(p) for p in config.selection}}
     if models is not None:
         doc["models"] = {k: sha256_file(p) for k, p in models.items()}
     return doc
@@ -381,8 +369,9 @@ def run_benchmark(data: Path, models_dir: Path | None, out: Path, config: Benchm
     if not (data / "index.json").is_file() or not gt.is_file():
         raise BenchmarkError(f"--data: {data} is not a test split (expected index.json and gt.npz, as "
                              "`uvmodel synth` writes them)")
-    parse_options(config.refine, RefineConfig, "--refine")  # a malformed option fails before any work
-    parse_options(config.fit, FitConfig, "--fit")
+    for given, cls, where in ((config.refine, RefineConfig, "--refine"), (config.fit, FitConfig, "--fit")):
+        if given is not None:  # a malformed option fails before any work
+            parse_options(given, cls, where)
     clash = [k for k in extra if k in ROW_LABEL or not k.replace("_", "").replace("-", "").isalnum()]
     if clash:
         raise BenchmarkError(f"--extra: row names must be new (not {', '.join(ROW_LABEL)}) and plain "
@@ -405,6 +394,7 @@ def run_benchmark(data: Path, models_dir: Path | None, out: Path, config: Benchm
         record_models = models
     if config.n is not None and config.n < 2:
         raise BenchmarkError(f"--n: expected at least 2 samples (the intervals need pairs), got {config.n}")
+    config, selection = resolve_settings(config, data, gt, models, config.train)
 
     out.mkdir(parents=True, exist_ok=True)
     record = _record(data, gt, record_models, extra, config)
@@ -426,7 +416,8 @@ def run_benchmark(data: Path, models_dir: Path | None, out: Path, config: Benchm
     if seconds:
         timings["wall (last run)"] = round(time.perf_counter() - t0, 1)
     atomic_write_text(path, json.dumps({**record, "seconds": timings}, indent=1) + "\n")
-    names = [r.key for r in ROWS] + list(extra)
-    doc = build_table(out, names, config, models, data)
+    paper = paper_refine(config.refine)
+    names = [r.key for r in ROWS] + ([PAPER_OBJECTIVE_ROW.key] if paper is not None else []) + list(extra)
+    doc = build_table(out, names, config, models, data, selection, paper)
     write_table(out, doc)  # no timings in the table: the same inputs give the same files (benchmark.json has them)
     return {**doc, "seconds": timings}

@@ -15,9 +15,11 @@ from graspeval.report.bootstrap import paired_bootstrap_ci
 from graspeval.report.compare import CompareConfig, compare_runs, paired_differences, sim_noise_of, with_sim_noise
 from graspeval.report.compare_report import write_compare
 from graspeval.report.rundir import METRIC_BY_KEY, load_run
+from uvmodel.infer.selection import shown_split
 
-__all__ = ["BENCHMARK_FORMAT", "COLUMNS", "PAPER_CONTACT_IOU", "PAPER_DEXYCB", "PAPER_KEYS", "PATTERN_PAIRS", "ROWS",
-           "ROW_LABEL", "Row", "build_table", "pattern_checks"]
+__all__ = ["ALIGNED", "BENCHMARK_FORMAT", "CHECK_KEYS", "COLUMNS", "PAPER_CONTACT_IOU", "PAPER_DEXYCB", "PAPER_KEYS",
+           "PAPER_OBJECTIVE_ROW", "PATTERN_PAIRS", "ROWS", "ROW_LABEL", "Row", "SELECTABLE", "build_table", "count_checks",
+           "pattern_checks"]
 
 BENCHMARK_FORMAT = "uvmodel-benchmark/1"
 
@@ -38,12 +40,18 @@ ROWS: tuple[Row, ...] = (
     Row("handonly", "Hand Only"),
     Row("handobject", "Hand+Object"),
 )
-ROW_LABEL = {r.key: r.label for r in ROWS}
+# Beside Hand+Object when its setting is not the paper's objective: the same optimiser on L_KL + L_pene over the
+# contact region (uvmodel.infer.refine.paper_objective), so the table shows what the paper's own objective does.
+PAPER_OBJECTIVE_ROW = Row("handobject_paper", "Hand+Object, paper's objective")
+ROW_LABEL = {r.key: r.label for r in ROWS + (PAPER_OBJECTIVE_ROW,)}
 
-# (metrics.json key, column title, unit, format); the paper's five first, then ours.
+# (metrics.json key, column title, unit, format): pose accuracy both ways (absolute, camera frame; Procrustes-aligned,
+# FreiHAND's align_w_scale), then the paper's physics columns, then ours.
 COLUMNS: tuple[tuple[str, str, str, str], ...] = (
     ("mpjpe_cm", "MPJPE", "cm", ".2f"),
+    ("pa_mpjpe_cm", "PA-MPJPE", "cm", ".2f"),
     ("mpvpe_cm", "MPVPE", "cm", ".2f"),
+    ("pa_mpvpe_cm", "PA-MPVPE", "cm", ".2f"),
     ("pd_mm", "PD", "mm", ".2f"),
     ("siv_cm3", "SIV", "cm^3", ".2f"),
     ("sd_cm", "SD", "cm", ".2f"),
@@ -51,6 +59,10 @@ COLUMNS: tuple[tuple[str, str, str, str], ...] = (
     ("sd_mujoco_cm", "SD MuJoCo", "cm", ".2f"),
 )
 PAPER_KEYS = ("mpjpe_cm", "mpvpe_cm", "pd_mm", "siv_cm3", "sd_cm")
+# The paper does not say how its MPJPE and MPVPE were aligned (PAPER.md): a claim about them is checked on both
+# variants; the paper's change on its own numbers stands beside each.
+ALIGNED = {"pa_mpjpe_cm": "mpjpe_cm", "pa_mpvpe_cm": "mpvpe_cm"}
+CHECK_KEYS = ("mpjpe_cm", "pa_mpjpe_cm", "mpvpe_cm", "pa_mpvpe_cm", "pd_mm", "siv_cm3", "sd_cm")
 # ../shared/PAPER.md, Table 1 (DexYCB, selected): MPJPE cm, MPVPE cm, PD mm, SIV cm^3, SD cm.
 PAPER_DEXYCB: dict[str, tuple[float, float, float, float, float]] = {
     "gt": (0.0, 0.0, 4.58, 7.16, 1.48),
@@ -60,6 +72,8 @@ PAPER_DEXYCB: dict[str, tuple[float, float, float, float, float]] = {
     "handonly": (1.09, 1.02, 6.44, 9.32, 2.98),
     "handobject": (1.29, 1.27, 5.05, 7.11, 2.64),
 }
+# The settings of the table a selection record may choose (uvmodel.infer.selection), with their words in the table.
+SELECTABLE = {"refine": "Hand+Object's refinement", "fit": "MANO Fit's options", "checkpoints": "the checkpoints"}
 PAPER_CONTACT_IOU = 0.72  # RGB2UV's predicted contact masks on DexYCB (PAPER.md)
 
 
@@ -71,10 +85,13 @@ def _mean_ci(values: Mapping[str, float], n_boot: int, seed: int) -> dict[str, A
 
 
 def build_table(out: Path, names: Sequence[str], config, models: Mapping[str, Path],
-                config_data: Path) -> dict[str, Any]:
+                config_data: Path, selection: Mapping[str, Any] | None = None,
+                paper_refine: str | None = None) -> dict[str, Any]:
     """Load every row's evaluation, run graspeval compare (baseline RGB2UV), collect values and intervals.
 
-    config: the run's ``BenchmarkConfig`` (its n_boot, seed, n, refine and fit are read).
+    config: the run's ``BenchmarkConfig`` (its n_boot, seed, n, refine and fit are read). selection: which split
+    chose each setting (``uvmodel.infer.benchmark_settings.resolve_settings``'s document, machine paths in it; shown here as the
+    table shows paths). paper_refine: the refine options of the paper's-objective row when there is one.
     """
     runs = {name: load_run(out / "evals" / name) for name in names}
     order = ["rgb2uv"] + [n for n in names if n != "rgb2uv"]
@@ -109,6 +126,7 @@ def build_table(out: Path, names: Sequence[str], config, models: Mapping[str, Pa
         "data": _shown_path(out, Path(config_data)), "subset": "" if config.n is None else f", first {config.n} samples",
         "models": {k: _shown_path(out, p) for k, p in models.items()},
         "refine": config.refine, "fit": config.fit or "FitConfig defaults",
+        "refine_paper": paper_refine,
         "simulated": all(r.simulated for r in runs.values()),
         "protocol": runs["rgb2uv"].metrics.get("protocol", {}).get("simulation"),
         # which protocol the SD columns come from and whether published SD compares with them
@@ -119,7 +137,25 @@ def build_table(out: Path, names: Sequence[str], config, models: Mapping[str, Pa
                       "method": "graspeval.report.bootstrap.paired_bootstrap_ci: row values for a row's interval, "
                                 "per-sample differences (paired by sample_id) for a difference"},
         "rows": rows, "paired": pairs, "compare_baseline": "rgb2uv",
+        "selection": None if selection is None else _shown_selection(out, selection),
     }
+
+
+def _shown_selection(out: Path, selection: Mapping[str, Any]) -> dict[str, Any]:
+    """The selection document with the splits' and checkpoints' paths as the table shows paths."""
+    shown = lambda p: _shown_path(out, Path(p))  # noqa: E731
+    settings = {}
+    for name, entry in selection["settings"].items():
+        e = dict(entry)
+        if e.get("chosen_on") is not None:
+            e["chosen_on"] = shown_split(e["chosen_on"], shown)
+        if "file" in e:
+            e["file"] = shown(e["file"])
+        if name == "checkpoints" and isinstance(e["value"], dict) and e.get("chosen_on") is None:
+            e["value"] = {k: shown(v) for k, v in e["value"].items()}
+        settings[name] = e
+    return {"test_split": shown_split(selection["test_split"], shown),
+            "records": [shown(p) for p in selection["records"]], "settings": settings}
 
 
 def _shown_path(out: Path, path: Path) -> str:
@@ -143,7 +179,7 @@ def _paired(a, b, config) -> dict[str, Any]:
     for SD, widened by both rows' simulation noise when they were replicated (as compare's SD gate)."""
     diffs = paired_differences(a, b, CompareConfig(n_boot=config.n_boot, seed=config.seed))
     out = {}
-    for key in PAPER_KEYS + ("contact_iou",):
+    for key in CHECK_KEYS + ("contact_iou",):
         if key not in diffs:
             continue
         vb = b.values(METRIC_BY_KEY[key].sample_key)
@@ -191,7 +227,7 @@ def _rel(ci: Mapping[str, Any], key: str) -> str:
 
 
 def _paper_rel(a: str, b: str, key: str) -> str:
-    i = PAPER_KEYS.index(key)
+    i = PAPER_KEYS.index(ALIGNED.get(key, key))
     pa, pb = PAPER_DEXYCB[a][i], PAPER_DEXYCB[b][i]
     return f"{100 * (pb - pa) / pa:+.0f} %"
 
@@ -210,33 +246,54 @@ def pattern_checks(doc: Mapping[str, Any]) -> list[dict[str, Any]]:
         ci = pairs.get(pair, {}).get(key)
         got = _direction(ci)
         holds = got == want
-        checks.append({"claim": claim, "pair": pair, "metric": key, "expected": want, "observed": got,
+        checks.append({"claim": claim, "pair": pair, "metric": key, "alignment": _alignment(key), "expected": want,
+                       "observed": got,
                        "holds": holds, "robust": _robust(ci, want), "paper": _paper_rel(a, b, key),
                        "ours": None if ci is None else _rel(ci, key), "reason": None if holds else note})
 
-    for key in ("mpjpe_cm", "mpvpe_cm"):
+    pose = ("mpjpe_cm", "pa_mpjpe_cm", "mpvpe_cm", "pa_mpvpe_cm")
+    for key in pose:
         add("Hand Only improves pose accuracy (about 10 %)", "rgb2uv-handonly", key, "lower", "handonly_decode")
-    for key in ("mpjpe_cm", "mpvpe_cm"):
+    for key in pose:
         add("Hand+Object trades some pose accuracy", "rgb2uv-handobject", key, "higher", "handobject_accuracy")
     hold_note = {"pd_mm": "handobject_penetration", "siv_cm3": "handobject_penetration", "sd_cm": "handobject_sd"}
     for key in ("pd_mm", "siv_cm3", "sd_cm"):
         add("Hand+Object lowers PD, SIV and SD clearly", "rgb2uv-handobject", key, "lower", hold_note[key])
     for base in ("manocnn", "manofit"):
         for uv in ("rgb2uv", "handonly"):
-            for key in PAPER_KEYS:
+            for key in CHECK_KEYS:
                 add(f"{ROW_LABEL[uv]} beats {ROW_LABEL[base]}", f"{base}-{uv}", key, "lower", _mano_note(base, key))
     iou = rows.get("rgb2uv", {}).get("cells", {}).get("contact_iou", {}).get("value")
     checks.append({"claim": f"RGB2UV's predicted contact reaches an IoU of about {PAPER_CONTACT_IOU:.0%}",
                    "pair": "rgb2uv", "metric": "contact_iou", "expected": f"about {PAPER_CONTACT_IOU}",
                    "observed": None if iou is None else f"{iou:.3f}", "paper": f"{PAPER_CONTACT_IOU:.2f}",
                    "ours": None if iou is None else f"{iou:.3f}",
-                   "holds": iou is not None and iou >= PAPER_CONTACT_IOU - 0.1, "robust": True,
+                   "holds": iou is not None and iou >= PAPER_CONTACT_IOU - 0.1, "robust": True, "alignment": None,
                    "reason": "rgb2uv_contact" if iou is None or iou < PAPER_CONTACT_IOU - 0.1 else None})
     return checks
 
 
+def count_checks(checks: Sequence[Mapping[str, Any]]) -> dict[str, dict[str, int]]:
+    """Per alignment ("absolute", "procrustes"): how many of the checks judged on it hold, of all and of those
+    without MANO Fit. A check on a pose metric counts for its own alignment only, the others for both, so each
+    alignment counts the paper's claims once (28 checks, 18 without MANO Fit)."""
+    out = {}
+    for alignment in ("absolute", "procrustes"):
+        mine = [c for c in checks if c.get("alignment") in (None, alignment) and c["observed"] != "n/a"]
+        nofit = [c for c in mine if "manofit" not in c["pair"]]
+        out[alignment] = {"held": sum(bool(c["holds"]) for c in mine), "judged": len(mine),
+                          "held_without_manofit": sum(bool(c["holds"]) for c in nofit),
+                          "judged_without_manofit": len(nofit)}
+    return out
+
+
+def _alignment(key: str) -> str | None:
+    """"procrustes" for an aligned pose metric, "absolute" for a camera-frame one, None for the others."""
+    return "procrustes" if key in ALIGNED else "absolute" if key in ALIGNED.values() else None
+
+
 def _mano_note(base: str, key: str) -> str:
     """The note on why a UV method may not beat a MANO baseline on ``key``."""
-    if key in ("mpjpe_cm", "mpvpe_cm"):
+    if key in ("mpjpe_cm", "mpvpe_cm") or key in ALIGNED:
         return "manofit_pose" if base == "manofit" else "manocnn_pose"
     return "mano_physics"

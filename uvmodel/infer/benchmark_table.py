@@ -11,7 +11,8 @@ from typing import Any, Mapping
 from graspeval.files import atomic_write_text
 from graspeval.paths import MODELS_DIR
 from graspeval.physics.provenance import sd_statement
-from uvmodel.infer.benchmark_stats import COLUMNS, PAPER_CONTACT_IOU, PAPER_KEYS, ROW_LABEL, pattern_checks
+from uvmodel.infer.benchmark_stats import (CHECK_KEYS, COLUMNS, PAPER_CONTACT_IOU, PAPER_OBJECTIVE_ROW, ROW_LABEL,
+                                           SELECTABLE, count_checks, pattern_checks)
 
 __all__ = ["TABLE_NOTES", "read_notes", "write_table"]
 
@@ -102,6 +103,7 @@ def write_table(out: Path, doc: dict[str, Any], notes_file: Path = TABLE_NOTES) 
     if missing:
         raise ValueError(f"{notes_file}: no note {', '.join(missing)} (expected a '## NAME' section for each)")
     doc["checks"] = [{**c, "reason": notes[c["reason"]] if c["reason"] else None} for c in checks]
+    doc["check_counts"] = count_checks(doc["checks"])
     atomic_write_text(out / "table.json", json.dumps(doc, indent=1) + "\n")
     with open(out / "table.csv", "w", newline="") as f:
         w = csv.writer(f)
@@ -128,10 +130,9 @@ def _markdown(doc: Mapping[str, Any]) -> str:
     lines = [
         "# Table 1 on our benchmark (`uvmodel benchmark`)", "",
         f"Test split: `{doc['data']}`{doc['subset']} ({n} synthetic images of the bundled open hand holding the 21 YCB objects "
-        "of DexYCB; never used for training or for choosing a setting). Checkpoints: "
-        + ", ".join(f"`{p}`" for p in doc["models"].values()) + ".",
-        f"Hand+Object: `uvmodel refine` with `{doc['refine']}` (chosen on the validation split, reports/sweep); "
-        f"Hand Only: its VAE's decode of z_0; MANO Fit: `uvmodel fit` ({doc['fit']}).", "",
+        "of DexYCB). Checkpoints: " + ", ".join(f"`{p}`" for p in doc["models"].values()) + ".",
+        f"Hand+Object: `uvmodel refine` with `{doc['refine']}`; Hand Only: its VAE's decode of z_0; MANO Fit: "
+        f"`uvmodel fit` ({doc['fit']}).", *_paper_objective_lines(doc), "", *_selection_lines(doc.get("selection")),
         f"Every number is `graspeval evaluate`'s (SD: the `{_sd_protocol(doc)}` pybullet protocol; SD MuJoCo: the "
         "cross-check on convex hand parts), every interval graspeval's seeded paired bootstrap (95 %, "
         f"{doc['bootstrap']['n_boot']} resamples): [low, high] of the row's mean. The rows in *italics* are the "
@@ -167,8 +168,11 @@ def _markdown(doc: Mapping[str, Any]) -> str:
         "paired interval of the difference of means (in the metric's unit), and whether the claim holds here: "
         "**yes** when the interval lies on the claimed side of 0, *n.s.* when it holds 0, **no** when it lies on "
         "the other side. Changes are the first method's, relative to the second.", "",
-        "| claim | " + " | ".join(f"{t}" for k, t, *_ in COLUMNS if k in PAPER_KEYS) + " |",
-        "|---|" + "---|" * len(PAPER_KEYS),
+        "The paper does not say how its MPJPE and MPVPE are aligned: a claim about them is checked on the absolute "
+        "(camera-frame) and on the Procrustes-aligned (PA-) variant, each against the paper's change of its one "
+        "number.", "",
+        "| claim | " + " | ".join(f"{t}" for k, t, *_ in COLUMNS if k in CHECK_KEYS) + " |",
+        "|---|" + "---|" * len(CHECK_KEYS),
     ]
     groups: dict[tuple[str, str], dict[str, Any]] = {}
     for ck in doc["checks"]:
@@ -177,7 +181,7 @@ def _markdown(doc: Mapping[str, Any]) -> str:
         a = pair.split("-")
         who = _who(pair)
         cells = []
-        keys = PAPER_KEYS if len(a) == 2 else ()
+        keys = CHECK_KEYS if len(a) == 2 else ()
         for key in keys:
             ck = by_metric.get(key)
             if ck is None:
@@ -189,7 +193,7 @@ def _markdown(doc: Mapping[str, Any]) -> str:
         if len(a) == 1:
             ck = next(iter(by_metric.values()))
             lines.append(f"| {claim} ({who}) | paper {ck['paper']}, ours {ck['ours'] or '—'}: "
-                         f"{'**yes**' if ck['holds'] else '**no**'} |" + " |" * (len(PAPER_KEYS) - 1))
+                         f"{'**yes**' if ck['holds'] else '**no**'} |" + " |" * (len(CHECK_KEYS) - 1))
         else:
             lines.append(f"| {claim} ({who}) | " + " | ".join(cells) + " |")
     lines += ["", "In short:", ""]
@@ -216,13 +220,69 @@ def _markdown(doc: Mapping[str, Any]) -> str:
     lines += [
         "", f"{sum(c['holds'] for c in judged)} of {len(judged)} checks hold"
         + (f" ({len(doc['checks']) - len(judged)} not judged: no value)" if len(judged) < len(doc["checks"]) else "")
-        + _edge_count(judged) + ".", "",
+        + _edge_count(judged) + ".", _counts_line(doc["check_counts"]), "",
         "## Files", "",
         "`table.json` (every value, interval and check), `table.csv`, `table.png`; the rows' graspeval reports "
         "under `evals/<row>/report.html` and the comparison against RGB2UV under `compare/compare.html` (in the "
         "benchmark's folder, not committed).", "",
     ]
     return "\n".join(lines)
+
+
+def _counts_line(counts: Mapping[str, Mapping[str, int]]) -> str:
+    """The paper's claims counted once per alignment of MPJPE and MPVPE (benchmark_stats.count_checks)."""
+    a, p = counts["absolute"], counts["procrustes"]
+    return (f"Counting each claim once: with absolute MPJPE and MPVPE {a['held']} of {a['judged']} hold "
+            f"({a['held_without_manofit']} of the {a['judged_without_manofit']} without MANO Fit); with the "
+            f"Procrustes-aligned ones {p['held']} of {p['judged']} ({p['held_without_manofit']} of "
+            f"{p['judged_without_manofit']}).")
+
+
+def _paper_objective_lines(doc: Mapping[str, Any]) -> list[str]:
+    """One sentence when Hand+Object's setting is not the paper's objective and the table has its row."""
+    if doc.get("refine_paper") is None:
+        return []
+    return [f"Hand+Object's setting is not the paper's objective (L_KL + L_pene over the predicted contact region, "
+            f"weights 1, no attraction, the tol stop): the row *{ROW_LABEL[PAPER_OBJECTIVE_ROW.key]}* refines with "
+            f"{_setting_value(doc['refine_paper'])}, the same optimiser on the paper's objective."]
+
+
+def _setting_value(value: Any) -> str:
+    if isinstance(value, Mapping):
+        return ", ".join(f"{k} `{v[:12] if len(str(v)) == 64 else v}`" for k, v in value.items())
+    return f"`{value}`" if value else "the defaults"
+
+
+def _selection_lines(selection: Mapping[str, Any] | None) -> list[str]:
+    """Which split chose each setting, from the selection records (table.json's "selection"), never asserted."""
+    if selection is None:
+        return []
+    test = selection["test_split"]
+    lines = ["How the settings were chosen (table.json's `selection`; `uvmodel benchmark` refuses a selection record "
+             f"whose split shares its folder, its ground truth or any sample with the scored data, `{test['data']}`: "
+             f"{test['n_samples']} samples, ground truth sha256 {test['gt_sha256'][:12]}):", ""]
+    for name, entry in selection["settings"].items():
+        words = SELECTABLE.get(name, name)
+        split = entry.get("chosen_on")
+        if split is not None:
+            text = (f"- {words}: {_setting_value(entry['value'])}, chosen on `{split['data']}` ({split['n_samples']} "
+                    f"samples, ground truth sha256 {split['gt_sha256'][:12]}) by the rule {entry.get('rule', '?')}")
+            text += f": {entry['rule_text']}" if entry.get("rule_text") else ""
+            text += f" (criterion: {', '.join(entry['criterion'])}; {entry['sd']})" if entry.get("criterion") else ""
+            text += f"; record `{entry['file']}`." if entry.get("file") else "."
+            if entry.get("same_graspvae") is False:
+                text += " It was chosen with another GraspVAE checkpoint than this table's (sha256 differs)."
+        else:
+            text = (f"- {words}: {_setting_value(entry['value'])} ({entry.get('source', 'given')}); no selection "
+                    "record names the split that chose it.")
+        for key, split_name in (("train_data_overlap", "training"), ("val_data_overlap", "validation")):
+            if entry.get(key):
+                text += f" Its {split_name} split and the test split overlap: {entry[key]}."
+        lines.append(text)
+    if not any(e.get("chosen_on") for e in selection["settings"].values()):
+        lines.append("- No setting of this table comes with a selection record (`--selection`): which split chose "
+                     "them is not recorded, and nothing here shows that the test split did not.")
+    return lines + [""]
 
 
 def _plot(path: Path, doc: Mapping[str, Any]) -> None:
