@@ -18,8 +18,8 @@ from graspeval.files import sha256_file
 from graspeval.io.schema import write_hand_set
 from uvmodel.checkpoint import CheckpointError, load_checkpoint, model_from_checkpoint
 from uvmodel.nets.graspvae import GraspVAE, GraspVAEConfig
-from uvmodel.train.losses import attraction_loss
 from uvmodel.train.graspvae_task import VAEDataset, VAETask
+from uvmodel.train.losses import attraction_loss
 from uvmodel.uv import SynthReader
 from uvmodel.uv.maps_file import load_maps
 
