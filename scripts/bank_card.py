@@ -1,13 +1,15 @@
 """The card of a grasp bank (`uvmodel bank`): how it was made and its quality, from the bank file alone.
 
 Usage: python scripts/bank_card.py --bank assets/grasps/bank.npz [--render DIR] [--out assets/grasps/bank.md]
-           [--made-in "TEXT"]
+           [--wall-s S --cpu-s S] [--write]
 
 Reads the bank (``uvmodel.data.bank.read_bank``) and writes a Markdown card: the command and seed of its record,
 grasps per object and split, candidates and rejections, synthesis seconds, and the distribution of its
 acceptance checks (PD, SIV, SD under the bank's frozen SD scene, hand parts in contact). ``--render DIR``:
 a dataset rendered from the bank (``uvmodel synth --bank ...``) whose first 16 images are tiled into
-``<card>_sheet.png`` beside the card (``uvmodel.data.synth_files.write_contact_sheet``).
+``<card>_sheet.png`` beside the card (``uvmodel.data.synth_files.write_contact_sheet``). ``--wall-s`` /
+``--cpu-s``: the bank command's wall and CPU seconds as measured (e.g. by GNU time: user + system), stated in
+the card; with ``--write`` also as a section of reports/benchmarks.md ("grasp bank: the committed run").
 """
 
 from __future__ import annotations
@@ -26,6 +28,16 @@ def _dist(values: np.ndarray, unit: str, fmt: str = ".2f") -> str:
     q = np.quantile(values, [0.5, 0.9, 1.0])
     return (f"mean {values.mean():{fmt}}, median {q[0]:{fmt}}, 90th percentile {q[1]:{fmt}}, max {q[2]:{fmt}} "
             f"{unit}")
+
+
+SECTION = "grasp bank: the committed run"
+
+
+def _made_in(n: int, wall_s: float | None, cpu_s: float | None) -> str | None:
+    if wall_s is None or cpu_s is None:
+        return None
+    return (f"{wall_s / 60:.1f} min wall, {cpu_s:.0f} CPU s in all processes ({n / cpu_s:.2f} grasps per CPU "
+            f"second, {cpu_s / wall_s:.2f} cores busy on average)")
 
 
 def card(bank_path: Path, sheet: str | None, made_in: str | None = None) -> str:
@@ -85,7 +97,9 @@ def main(argv=None) -> None:
     parser.add_argument("--bank", type=Path, required=True)
     parser.add_argument("--render", type=Path, default=None)
     parser.add_argument("--out", type=Path, default=None, help="card file (default: BANK with suffix .md)")
-    parser.add_argument("--made-in", default=None, help="how long the bank command took, as measured (free text)")
+    parser.add_argument("--wall-s", type=float, default=None, help="the bank command's wall seconds, as measured")
+    parser.add_argument("--cpu-s", type=float, default=None, help="its CPU seconds (user + system), as measured")
+    parser.add_argument("--write", action="store_true", help="also write the timing into reports/benchmarks.md")
     args = parser.parse_args(argv)
     out = args.out or args.bank.with_suffix(".md")
     name = None
@@ -93,8 +107,23 @@ def main(argv=None) -> None:
         from uvmodel.data.synth_files import write_contact_sheet
 
         name = write_contact_sheet(args.render, out.with_name(out.stem + "_sheet.png")).name
-    out.write_text(card(args.bank, name, args.made_in))
+    from uvmodel.data.bank import read_bank
+
+    bank = read_bank(args.bank)
+    made_in = _made_in(len(bank["object_id"]), args.wall_s, args.cpu_s)
+    out.write_text(card(args.bank, name, made_in))
     print(f"wrote {out}")
+    if args.write and made_in:
+        from graspeval.report.benchmark_section import machine_description, write_section
+
+        record = json.loads(str(bank["record"]))
+        write_section(SECTION, f"Machine: {machine_description()}.\n\n`{record['command']}` (the committed "
+                      f"assets/grasps/bank.npz, card assets/grasps/bank.md): {len(bank['object_id'])} grasps in "
+                      f"{made_in}, measured with GNU time; the issue's budget is 60 minutes for 6,000 on 2 cores. "
+                      "Other jobs shared the two cores during the run, so the wall time is an upper bound. Rates per "
+                      "object and option set: section 'grasp synthesis: grasps per second'.\n"
+                      f"Command: `.venv/bin/python scripts/bank_card.py --bank assets/grasps/bank.npz --wall-s "
+                      f"{args.wall_s:g} --cpu-s {args.cpu_s:g} --write`.")
 
 
 if __name__ == "__main__":
