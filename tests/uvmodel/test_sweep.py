@@ -62,13 +62,28 @@ def _mtimes(out: Path) -> dict[str, int]:
     return {p.parent.name: p.stat().st_mtime_ns for p in (out / "settings").glob("*/refine.json")}
 
 
-def test_two_setting_sweep_gates_a_planted_worse_setting_and_resumes(tiny_inputs, tmp_path):
+QUIET = dict(base=BASE, progress=False, log=lambda m: None, n_boot=200, sd_replicates=1)  # 2 SD runs per sample
+
+
+@pytest.fixture(scope="module")
+def planted_sweep(tiny_inputs, tmp_path_factory):
+    """The two-setting sweep with a planted worse setting, and an untouched copy of its folder (the --select test
+    adds only the z_0 decode to it instead of redoing both settings)."""
+    import shutil
+
     vae, maps, GT = tiny_inputs
-    out = tmp_path / "sweep"
-    quiet = dict(base=BASE, progress=False, log=lambda m: None, n_boot=200, sd_replicates=1)  # 2 SD runs per sample
+    root = tmp_path_factory.mktemp("planted")
     # lr 30: Adam moves every latent coordinate by about 30 per step, pushing the tiny decoder's hand into the
     # object (a planted, much worse setting: PD rises from about 2 to about 11 mm)
-    result = run_sweep(vae, maps, DEMO, GT, out, parse_grid(["lr=1e-6,30"]), gates=["pd_mm:+50%"], **quiet)
+    result = run_sweep(vae, maps, DEMO, GT, root / "sweep", parse_grid(["lr=1e-6,30"]), gates=["pd_mm:+50%"], **QUIET)
+    shutil.copytree(root / "sweep", root / "copy")
+    return root / "sweep", result, root / "copy"
+
+
+def test_two_setting_sweep_gates_a_planted_worse_setting_and_resumes(tiny_inputs, planted_sweep):
+    vae, maps, GT = tiny_inputs
+    out, result, _ = planted_sweep
+    quiet = QUIET
     assert result["baseline"] == "lr=1e-06" and result["invalid"] == {}
     [gate] = result["gates"]
     assert gate["run"] == "lr=30" and gate["failed"] and gate["value"] > 1.5 * gate["baseline"]
@@ -134,7 +149,8 @@ def test_cli_user_mistakes_exit_2_without_traceback(tiny_inputs, tmp_path):
     assert not (tmp_path / "s" / "settings").exists()  # nothing was refined
 
 
-def test_select_judges_every_setting_against_the_z0_decode_with_sd_and_writes_a_record(tiny_inputs, tmp_path):
+def test_select_judges_every_setting_against_the_z0_decode_with_sd_and_writes_a_record(tiny_inputs, planted_sweep,
+                                                                                     tmp_path):
     """--select: the z_0 decode is added, each setting gets paired MPJPE and SD intervals against it (SD with both
     runs' simulation noise), the planted worse setting is not chosen, and the record names the sweep's split, so
     `uvmodel benchmark` refuses to score that split with it."""
@@ -142,10 +158,12 @@ def test_select_judges_every_setting_against_the_z0_decode_with_sd_and_writes_a_
     from uvmodel.infer.selection import RULE_NAME, read_selection
 
     vae, maps, GT = tiny_inputs
-    out = tmp_path / "sel"
+    out = planted_sweep[2]  # the planted sweep's two settings, done: only the z_0 decode is new
     lines = []
     result = run_sweep(vae, maps, DEMO, GT, out, parse_grid(["lr=1e-6,30"]), base=BASE, progress=False,
                        log=lines.append, n_boot=200, sd_replicates=1, select=True)
+    assert sorted(p.parent.name for p in (out / "settings").glob("*/refine.json")) == ["lr1e-06", "lr30",
+                                                                                      "max_steps0"]
     assert any("the z_0 decode (max_steps=0)" in line and "added" in line for line in lines)
     sel = result["selection"]
     by = {c["label"]: c for c in sel["candidates"]}
