@@ -4,7 +4,7 @@ Published SD (ObMan, GraspTTA and the methods that copy their tables) comes from
 ``run_simulation``: V-HACD on every posed object, a concave hand mesh, pybullet with fixed settings. Only
 the ``obman-exact`` protocol with those settings reproduces it (bit for bit: reports/benchmarks.md, "SD
 default vs obman-exact"). The default ``obman`` protocol simulates the same bodies with each object's
-committed coacd parts and reads lower, the more so the larger the prediction's error (``MEASURED_BIAS``);
+committed coacd parts and reads lower, the more so the deeper the hand penetrates (``MEASURED_BIAS``);
 its numbers compare runs of this tool with each other, not with published tables.
 """
 
@@ -19,9 +19,14 @@ __all__ = ["BIAS_STUDY", "COMPARABLE_PROTOCOL", "MEASURED_BIAS", "SD_KEYS", "pro
 
 COMPARABLE_PROTOCOL = "obman-exact"
 BIAS_STUDY = "reports/benchmarks.md, section 'SD bias against obman-exact' (scripts/sd_bias_study.py)"
-# the study's result in one clause (keep in step with the section when it is rerun)
-MEASURED_BIAS = ("on the demo files it reads 2 % below obman-exact on the ground truth and 19-24 % below on "
-                 "predictions with PD 2-5 mm")
+# the study's result per protocol in one clause (keep in step with the section when it is rerun)
+MEASURED_BIAS = {
+    "obman": ("it reads as obman-exact on hands that barely penetrate (PD < 1 mm: +0 % [-5, +6]) but 21-31 % lower "
+              "on hands that penetrate 3-15 mm, so it can reorder methods that differ in penetration (on Table 1's "
+              "rows it gives obman-exact's verdict on 6 of 10 pairs)"),
+    "obman-vhacd": ("its mean is within its interval of obman-exact's at every PD (-4 to +1 %), but per sample it is "
+                    "another decomposition (on Table 1's rows it gives obman-exact's verdict on 8 of 10 pairs)"),
+}
 # engine settings that change the number: all must be obman_train's (SimConfig's defaults) to compare
 _ENGINE_KEYS = ("time_step", "n_steps", "solver_iterations", "gravity", "gravity_axis", "object_mass",
                 "hand_friction", "hand_restitution", "object_friction", "object_restitution")
@@ -57,7 +62,7 @@ def _why_not(simulation: Mapping[str, Any]) -> str | None:
         parts = ("each object's committed coacd parts" if name == "obman"
                  else "V-HACD once per object in its model frame")
         return (f"protocol {name} ({parts}) where obman_train decomposes every posed object with V-HACD; "
-                f"{MEASURED_BIAS} ({BIAS_STUDY})")
+                f"{MEASURED_BIAS.get(name, 'its bias is not measured')} ({BIAS_STUDY})")
     return None
 
 
