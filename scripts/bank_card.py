@@ -7,7 +7,7 @@ Reads the bank (``uvmodel.data.bank.read_bank``) and writes a Markdown card: the
 grasps per object and split, candidates and rejections, synthesis seconds, and the distribution of its
 acceptance checks (PD, SIV, SD under the bank's frozen SD scene, hand parts in contact). ``--render DIR``:
 a dataset rendered from the bank (``uvmodel synth --bank ...``) whose first 16 images are tiled into
-``<card>_sheet.png`` beside the card (``uvmodel.data.synth_files.write_contact_sheet``). ``--wall-s`` /
+``<card>_sheet.jpg`` beside the card (``uvmodel.data.synth_files.write_contact_sheet``). ``--wall-s`` /
 ``--cpu-s``: the bank command's wall and CPU seconds as measured (e.g. by GNU time: user + system), stated in
 the card; with ``--write`` also as a section of reports/benchmarks.md ("grasp bank: the committed run").
 """
@@ -106,7 +106,7 @@ def main(argv=None) -> None:
     if args.render is not None:
         from uvmodel.data.synth_files import write_contact_sheet
 
-        name = write_contact_sheet(args.render, out.with_name(out.stem + "_sheet.png")).name
+        name = write_contact_sheet(args.render, out.with_name(out.stem + "_sheet.jpg")).name
     from uvmodel.data.bank import read_bank
 
     bank = read_bank(args.bank)
