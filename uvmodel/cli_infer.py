@@ -9,11 +9,21 @@ from typing import Optional
 import typer
 
 from uvmodel.cli_common import err, fail
-from uvmodel.infer.records import SD_REPLICATES  # light: json and math only
+from uvmodel.infer.records import SD_PROTOCOL, SD_PROTOCOLS, SD_REPLICATES  # light: json and math only
 
 SdReplicatesOpt = typer.Option(SD_REPLICATES, "--sd-replicates", min=0, help="graspeval's --sd-replicates in every "
                                "evaluation: SD as the mean of K + 1 runs per sample, its simulation noise in the "
                                "intervals and gates (0: the protocol's single run).")
+
+SdProtocolOpt = typer.Option(SD_PROTOCOL, "--sd-protocol", help="graspeval's --protocol in every evaluation: "
+                              f"{', '.join(SD_PROTOCOLS)} (default {SD_PROTOCOL}, the published protocol: graspeval's "
+                              "default obman ranks methods that differ in penetration differently).")
+
+
+def _check_sd_protocol(value: str) -> None:
+    if value not in SD_PROTOCOLS:
+        fail(f"--sd-protocol: expected one of {', '.join(SD_PROTOCOLS)}, got {value!r}")
+
 
 __all__ = ["benchmark", "fit", "predict", "refine", "sweep"]
 
@@ -85,6 +95,7 @@ def sweep(
     workers: int = typer.Option(1, "--workers", min=1, help="graspeval evaluate's worker processes."),
     no_sim: bool = typer.Option(False, "--no-sim", help="Skip the simulation (SD) in the evaluations."),
     sd_replicates: int = SdReplicatesOpt,
+    sd_protocol: str = SdProtocolOpt,
     batch_size: int = typer.Option(32, "--batch-size", min=1), device: str = typer.Option("cpu", "--device"),
     n_boot: int = typer.Option(1000, "--n-boot", min=1, help="Bootstrap resamples of the comparison."),
     select: bool = typer.Option(False, "--select", help="Also choose a setting by the selection rule (lowest PD "
@@ -102,6 +113,7 @@ def sweep(
 
     if not (data / "index.json").is_file():
         fail(f"--data: {str(data)!r} is not a dataset folder (no index.json)")
+    _check_sd_protocol(sd_protocol)
     for name, path in (("--vae", vae), ("--maps", maps), ("--gt", gt)):
         if not path.is_file():
             fail(f"{name}: {str(path)!r} is not a file")
@@ -111,7 +123,7 @@ def sweep(
         result = run_sweep(vae, maps, data, gt, out, axes, baseline=base, gates=fail_on or (),
                            base=RefineConfig(region=region, max_steps=max_steps), workers=workers,
                            simulate=not no_sim, sd_replicates=sd_replicates, batch_size=batch_size, device=device,
-                           n_boot=n_boot, select=select,
+                           n_boot=n_boot, select=select, sd_protocol=sd_protocol,
                            log=lambda m: err.print(m, highlight=False, markup=False))
     except (SweepError, GateError, RunMismatchError, StoreMismatchError, CheckpointError, SchemaError,
             ValueError) as exc:
@@ -218,6 +230,7 @@ def benchmark(
     workers: int = typer.Option(2, "--workers", min=1, help="graspeval evaluate's processes (with --jobs 1)."),
     no_sim: bool = typer.Option(False, "--no-sim", help="Skip the simulation (no SD columns)."),
     sd_replicates: int = SdReplicatesOpt,
+    sd_protocol: str = SdProtocolOpt,
     n_boot: int = typer.Option(1000, "--n-boot", min=1, help="Bootstrap resamples of every interval."),
     seed: int = typer.Option(0, "--seed", help="Seed of the bootstrap and of any training."),
     batch_size: int = typer.Option(32, "--batch-size", min=1),
@@ -239,6 +252,7 @@ def benchmark(
 
     if models is not None and not models.is_dir():
         fail(f"--models: {str(models)!r} is not a folder")
+    _check_sd_protocol(sd_protocol)
     if not train and (train_data or val_data or epochs):
         fail("--train-data, --val-data, --epochs: only with --train")
     pairs = {}
@@ -252,7 +266,7 @@ def benchmark(
     try:
         config = BenchmarkConfig(refine=refine, fit=fit, selection=tuple(str(p) for p in selection or ()), n=n, jobs=jobs,
                                  workers=workers, simulate=not no_sim, sd_replicates=sd_replicates,
-                                 n_boot=n_boot, seed=seed,
+                                 sd_protocol=sd_protocol, n_boot=n_boot, seed=seed,
                                  batch_size=batch_size, preset=preset, train=train,
                                  train_data=None if train_data is None else str(train_data),
                                  val_data=None if val_data is None else str(val_data), epochs=epochs)

@@ -219,9 +219,12 @@ def test_tiny_benchmark_writes_every_row_from_graspeval(tiny_run):
     assert compare["paired"]["handobject"]["pd_mm"]["mean"] == pytest.approx(doc["paired"]["rgb2uv-handobject"]["pd_mm"]["mean"])
     md = (out / "table.md").read_text()
     assert "paper, DexYCB" in md and "another dataset" in md and "Does the paper's pattern hold here?" in md
-    # the SD columns say which protocol they come from and that published SD does not compare with them
-    assert doc["sd_provenance"]["protocol"] == "obman" and doc["sd_provenance"]["comparable_to_published"] is False
-    assert "SD comes from protocol obman and is not comparable to published SD" in md
+    # the SD columns come from the published protocol (SD_PROTOCOL, obman-exact) and say so
+    assert doc["sd_provenance"]["protocol"] == "obman-exact" and doc["sd_provenance"]["comparable_to_published"]
+    assert "SD comes from protocol obman-exact" in md and "is comparable to published SD" in md
+    for name in names:
+        assert json.loads((out / "evals" / name / "metrics.json").read_text())["protocol"]["simulation"]["name"] == \
+            "obman-exact"
     assert str(out) not in md and str(Path.cwd()) not in md  # no machine paths in a committed table
     # both alignments in the columns and the checks, each alignment's count stated
     assert "| PA-MPJPE (cm) |" in md and "| PA-MPVPE (cm) |" in md
@@ -310,3 +313,18 @@ def test_cli_user_mistakes_exit_2_without_traceback(tmp_path):
     r = subprocess.run([sys.executable, "-m", "uvmodel", "benchmark", "--data", "assets/demo", "--models",
                         str(tmp_path), *base], capture_output=True, text=True, env=env, cwd=REPO, timeout=120)
     assert r.returncode == 2 and "has no rgb2uv_cpu.pt" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_sd_protocol_default_is_the_published_one_and_bad_names_exit_2(tmp_path):
+    from graspeval.physics.simulator import PROTOCOLS
+    from uvmodel.infer.records import SD_PROTOCOL, SD_PROTOCOLS
+
+    assert SD_PROTOCOLS == PROTOCOLS and SD_PROTOCOL == "obman-exact"
+    assert BenchmarkConfig().sd_protocol == SD_PROTOCOL
+    for command in (["benchmark", "--data", str(DEMO), "--out", str(tmp_path / "b")],
+                    ["sweep", "--vae", "x.pt", "--maps", "m.npz", "--data", str(DEMO), "--gt", str(DEMO / "gt.npz"),
+                     "--out", str(tmp_path / "s"), "--grid", "lr=1e-3"]):
+        res = subprocess.run([sys.executable, "-m", "uvmodel", *command, "--sd-protocol", "coacd"],
+                             capture_output=True, text=True)
+        assert res.returncode == 2 and "--sd-protocol: expected one of obman, obman-vhacd, obman-exact" in res.stderr
+        assert "Traceback" not in res.stderr

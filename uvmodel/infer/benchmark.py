@@ -57,7 +57,7 @@ from uvmodel.infer.benchmark_stats import BENCHMARK_FORMAT, PAPER_OBJECTIVE_ROW,
 from uvmodel.infer.benchmark_table import write_table
 from uvmodel.infer.fit import FitConfig, run_fit
 from uvmodel.infer.predict import run_predict
-from uvmodel.infer.records import SD_REPLICATES, changed_keys
+from uvmodel.infer.records import SD_PROTOCOL, SD_REPLICATES, changed_keys
 from uvmodel.infer.refine import RefineConfig, run_refine
 from uvmodel.train import commands
 
@@ -79,6 +79,8 @@ class BenchmarkConfig:
     workers: graspeval evaluate's processes per evaluation when jobs is 1. simulate: SD and the cross-check.
     sd_replicates: K replicates of every sample's SD (graspeval --sd-replicates; SD_REPLICATES by default, the
         choice measured in reports/benchmarks.md, "SD chaos under float-level perturbation").
+    sd_protocol: graspeval's --protocol in every evaluation (SD_PROTOCOL, obman-exact, by default: the published
+        protocol, so that the SD columns compare like with like with published SD and rank rows as it does).
     n_boot, seed: the bootstrap's. batch_size: of prediction, refinement and fit.
     train: retrain every model from scratch with ``preset`` on ``train_data`` (``val_data``) first;
         ``epochs`` overrides the preset's.
@@ -92,6 +94,7 @@ class BenchmarkConfig:
     workers: int = 2
     simulate: bool = True
     sd_replicates: int = SD_REPLICATES
+    sd_protocol: str = SD_PROTOCOL
     n_boot: int = 1000
     seed: int = 0
     batch_size: int = 32
@@ -152,9 +155,10 @@ def _step_refine(vae: str, maps: str, data: str, folder: str, refine: str, batch
                                                batch_size, "cpu", _quiet_console()))
 
 
-def _step_evaluate(pred: str, gt: str, folder: str, workers: int, simulate: bool, sd_replicates: int) -> None:
+def _step_evaluate(pred: str, gt: str, folder: str, workers: int, simulate: bool, sd_replicates: int,
+                   sd_protocol: str = SD_PROTOCOL) -> None:
     evaluate(pred, folder, gt, EvaluateConfig(workers=workers, simulate=simulate, progress=False,
-                                              sd_replicates=sd_replicates))
+                                              sd_replicates=sd_replicates, protocol=sd_protocol))
 
 
 def _step_train(kind: str, data: str, val: str | None, folder: str, preset: str, epochs: int | None, seed: int,
@@ -263,7 +267,8 @@ def _plan(out: Path, data: Path, gt: Path, models: dict[str, Path], extra: Mappi
     for row, (pred, deps) in preds.items():
         steps.append(Step(f"evaluate {row}", "evaluate", dict(pred=str(pred), gt=str(gt), folder=str(out / "evals" / row),
                                                                workers=workers, simulate=config.simulate,
-                                                               sd_replicates=config.sd_replicates),
+                                                               sd_replicates=config.sd_replicates,
+                                                               sd_protocol=config.sd_protocol),
                           deps, out / "evals" / row / "metrics.json"))
     return steps
 

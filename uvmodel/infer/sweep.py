@@ -33,7 +33,7 @@ from graspeval.report.compare import (CompareConfig, compare_runs, gate_line, pa
                                      parse_gate, sim_noise_of, with_sim_noise)
 from graspeval.report.compare_report import write_compare
 from graspeval.report.rundir import load_run
-from uvmodel.infer.records import SD_REPLICATES, cast_option, changed_keys, options_text
+from uvmodel.infer.records import SD_PROTOCOL, SD_REPLICATES, cast_option, changed_keys, options_text
 from uvmodel.infer.refine import RefineConfig, run_refine
 from uvmodel.infer.selection import (RULE_NAME, RULE_TEXT, SELECTION_FILE, Candidate, SelectionError, apply_rule,
                                      split_fingerprint, write_selection)
@@ -135,10 +135,10 @@ def default_baseline(grid: list[tuple[str, list[Any]]], base: RefineConfig) -> S
 
 
 def _inputs_record(vae: Path, maps: Path, data: Path, gt: Path, base: RefineConfig, simulate: bool,
-                   sd_replicates: int) -> dict:
+                   sd_replicates: int, sd_protocol: str = SD_PROTOCOL) -> dict:
     return {"format": SWEEP_FORMAT, "vae_sha256": sha256_file(vae), "maps_sha256": sha256_file(maps),
             "gt_sha256": sha256_file(gt), "data": str(Path(data).resolve()), "base_settings": asdict(base),
-            "simulate": simulate, "sd_replicates": sd_replicates}
+            "simulate": simulate, "sd_replicates": sd_replicates, "sd_protocol": sd_protocol}
 
 
 def _complete(folder: Path) -> bool:
@@ -155,7 +155,7 @@ def run_sweep(vae: Path, maps: Path, data: Path, gt: Path, out: Path, grid: list
               workers: int = 1, simulate: bool = True, sd_replicates: int = SD_REPLICATES, batch_size: int = 32,
               device: str = "cpu",
               progress: bool = True, log: Callable[[str], None] = print, n_boot: int = 1000,
-              select: bool = False) -> dict:
+              select: bool = False, sd_protocol: str = SD_PROTOCOL) -> dict:
     """Refine, evaluate and compare every setting of ``grid``; returns the compare document (gates included).
 
     The baseline (default: ``base``'s values on the grid's axes, the paper's) is added to the settings when
@@ -177,7 +177,7 @@ def run_sweep(vae: Path, maps: Path, data: Path, gt: Path, out: Path, grid: list
         log(f"the z_0 decode ({z0.label}), the selection rule's reference, is not in the grid: added")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    record = _inputs_record(vae, maps, data, gt, base, simulate, sd_replicates)
+    record = _inputs_record(vae, maps, data, gt, base, simulate, sd_replicates, sd_protocol)
     sweep_json = out / "sweep.json"
     diff = changed_keys(sweep_json, record)
     if diff:
@@ -201,7 +201,7 @@ def run_sweep(vae: Path, maps: Path, data: Path, gt: Path, out: Path, grid: list
             log(f"[{i}/{len(settings)}] {setting.label}: evaluate")
             evaluate(folder / "refined.npz", folder / "eval", gt,
                      EvaluateConfig(workers=workers, simulate=simulate, progress=progress,
-                                    sd_replicates=sd_replicates))
+                                    sd_replicates=sd_replicates, protocol=sd_protocol))
         except SchemaError as err:  # e.g. an exploding learning rate: a result of the sweep, not a crash
             problems = [str(p) for p in err.problems]
             folder.mkdir(parents=True, exist_ok=True)
