@@ -22,7 +22,7 @@ GAPS = np.array([0.010, 0.002, -0.004, -0.008, 0.003])
 KEYS = {"schema", "n_samples", "n_ok", "n_invalid", "n_sim_failed", "mpjpe_cm", "mpvpe_cm", "rr_mpjpe_cm",
         "rr_mpvpe_cm", "pa_mpjpe_cm", "pa_mpvpe_cm", "f5", "f15", "auc", "pd_mm", "siv_cm3",
         "siv_exact_cm3", "contact_ratio", "contact_iou", "sd_cm", "sd_std_cm", "sd_mujoco_cm", "sd_engine_agreement",
-        "sd_crosscheck", "penetration_modes", "sd_jitter", "protocol", "invalid", "failed", "versions",
+        "sd_crosscheck", "sd_provenance", "penetration_modes", "sd_jitter", "protocol", "invalid", "failed", "versions",
         "st_mpjpe_cm", "f5_unaligned", "f15_unaligned", "auc_unaligned", "auc_rr", "auc_st"}
 ACCURACY = ("mpjpe_cm", "mpvpe_cm", "rr_mpjpe_cm", "rr_mpvpe_cm", "pa_mpjpe_cm", "pa_mpvpe_cm", "f5", "f15", "auc")
 runner = CliRunner()
