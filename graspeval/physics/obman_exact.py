@@ -97,8 +97,9 @@ def simulate_obman_exact(hand_verts: np.ndarray, hand_faces: np.ndarray, object_
     hand_verts: (V, 3) float, metres, camera frame; hand_faces: (F, 3) int, the open hand as given (no face
     dropped, as in the reference). object_verts: (Vo, 3) float, metres, object model frame; object_faces:
     (Fo, 3) int. object_pose: (4, 4) model -> camera. config: engine parameters (hand_geometry must be
-    "concave"). cache_dir: where V-HACD outputs are kept (``hull_cache_path``); None: no cache. Raises ValueError for bad inputs, DecompositionError when V-HACD writes nothing,
-    MeshRejectedError, NonFiniteStateError, LaunchedAwayError.
+    "concave"). cache_dir: where V-HACD outputs are kept (``hull_cache_path``); None: no cache. Raises
+    ValueError for bad inputs, DecompositionError when V-HACD writes nothing, MeshRejectedError,
+    NonFiniteStateError, LaunchedAwayError.
     """
     import pybullet as p
 

@@ -14,8 +14,8 @@ from typing import Any, Mapping
 
 from graspeval.physics.config import SimConfig
 
-__all__ = ["BIAS_STUDY", "COMPARABLE_PROTOCOL", "MEASURED_BIAS", "SD_KEYS", "provenance_of", "sd_provenance",
-           "sd_statement"]
+__all__ = ["BIAS_STUDY", "COMPARABLE_PROTOCOL", "MEASURED_BIAS", "SD_KEYS", "provenance_of", "sd_key_tag",
+           "sd_provenance", "sd_statement"]
 
 COMPARABLE_PROTOCOL = "obman-exact"
 BIAS_STUDY = "reports/benchmarks.md, section 'SD bias against obman-exact' (scripts/sd_bias_study.py)"
@@ -71,12 +71,15 @@ def sd_statement(simulation: Mapping[str, Any] | None, runs: bool = True) -> str
     ``runs``: add what sd_cm and sd_single_cm are when the run has replicates."""
     if not simulation:
         return None
+    return _statement(simulation, _why_not(simulation), runs)
+
+
+def _statement(simulation: Mapping[str, Any], why: str | None, runs: bool) -> str:
     name = simulation.get("name", "custom")
     jitter = (simulation.get("jitter") or {}) if runs else {}
     runs_text = (f" sd_cm is the mean of {int(jitter['k']) + 1} runs (the scene translated by sub-millimetre "
                  "offsets); sd_single_cm is the single unperturbed run the published protocol makes."
                  if jitter.get("k") else "")
-    why = _why_not(simulation)
     if why is None:
         return (f"SD comes from protocol {name} (obman_train's simulation step for step, V-HACD on every pose) and "
                 f"is comparable to published SD computed with obman_train's code.{runs_text}")
@@ -93,7 +96,8 @@ def sd_provenance(simulation: Mapping[str, Any] | None) -> dict[str, Any] | None
     if not simulation:
         return None
     name = simulation.get("name", "custom")
-    comparable = _why_not(simulation) is None
+    why = _why_not(simulation)
+    comparable = why is None
     keys: dict[str, Any] = {k: {"protocol": name, "engine": "pybullet", "comparable_to_published": comparable}
                             for k in SD_KEYS}
     for key, engine in _CROSSCHECK_KEYS.items():
@@ -101,7 +105,7 @@ def sd_provenance(simulation: Mapping[str, Any] | None) -> dict[str, Any] | None
                      "comparable_to_published": False}
     return {"protocol": name, "comparable_to_published": comparable, "reference": (
         "hassony2/obman_train, mano_train/simulation/simulate.py run_simulation"),
-        "why_not": _why_not(simulation), "statement": sd_statement(simulation), "keys": keys}
+        "why_not": why, "statement": _statement(simulation, why, runs=True), "keys": keys}
 
 
 def provenance_of(metrics: Mapping[str, Any]) -> dict[str, Any] | None:
@@ -109,3 +113,13 @@ def provenance_of(metrics: Mapping[str, Any]) -> dict[str, Any] | None:
     if metrics.get("sd_provenance") is not None:
         return dict(metrics["sd_provenance"])
     return sd_provenance((metrics.get("protocol") or {}).get("simulation"))
+
+
+def sd_key_tag(provenance: Mapping[str, Any] | None, key: str) -> str:
+    """' [protocol; (not) comparable to published]' for an SD key of ``provenance`` (``sd_provenance``), '' for
+    another key or a run without SD; the cross-check's keys are tagged "cross-check"."""
+    entry = ((provenance or {}).get("keys") or {}).get(key)
+    if entry is None:
+        return ""
+    protocol = "cross-check" if entry["protocol"].startswith("cross-check") else entry["protocol"]
+    return f" [{protocol}; {'' if entry['comparable_to_published'] else 'not '}comparable to published]"

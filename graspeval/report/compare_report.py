@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from graspeval.files import atomic_write_text
+from graspeval.physics.provenance import sd_key_tag
 from graspeval.report.compare import ZERO_TOL
 from graspeval.report.html import write_html
 from graspeval.report.jitter_section import compare_jitter_blocks
@@ -27,12 +28,8 @@ def _sd_label(run: Mapping[str, Any]) -> str:
 
 def _sd_key_label(result: Mapping[str, Any], key: str) -> str:
     """' [protocol; (not) comparable to published]' for an SD key when every simulated run says the same."""
-    entries = {json.dumps(((r.get("sd_provenance") or {}).get("keys") or {}).get(key), sort_keys=True)
-               for r in result["runs"] if r.get("sd_provenance")}
-    if len(entries) != 1 or (entry := json.loads(entries.pop())) is None:
-        return ""
-    protocol = "cross-check" if key == "sd_mujoco_cm" else entry["protocol"]
-    return f" [{protocol}; {'' if entry['comparable_to_published'] else 'not '}comparable to published]"
+    tags = {sd_key_tag(r["sd_provenance"], key) for r in result["runs"] if r.get("sd_provenance")}
+    return tags.pop() if len(tags) == 1 else ""
 
 
 def _runs_block(result: Mapping[str, Any]) -> list[Block]:

@@ -9,7 +9,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from graspeval.assets.objects import ObjectLibrary
-from graspeval.physics.provenance import provenance_of
+from graspeval.physics.provenance import provenance_of, sd_key_tag
 from graspeval.report.crosscheck_section import (BENCHMARKS_PATH, calibrated_agreement, crosscheck_blocks, is_screening,
                                                  screening_note)
 from graspeval.report.html import write_html
@@ -130,12 +130,7 @@ def _summary(run: RunData) -> list[Block]:
 
 def _label(key: str, provenance: Mapping[str, Any] | None) -> str:
     """A metric's label; an SD's with its protocol and whether published SD compares with it."""
-    label = METRIC_BY_KEY[key].label
-    entry = (provenance or {}).get("keys", {}).get(key)
-    if entry is None:
-        return label
-    protocol = "cross-check" if key == "sd_mujoco_cm" else entry["protocol"]
-    return f"{label} [{protocol}; {'' if entry['comparable_to_published'] else 'not '}comparable to published]"
+    return METRIC_BY_KEY[key].label + sd_key_tag(provenance, key)
 
 
 def _headline(run: RunData) -> list[Block]:
