@@ -40,7 +40,9 @@ _RGB2UV = {
     # threshold, 0.86 even at infinite R). Widths: ResNet18 is 11.2 M parameters of the 12.5 M that a 25 MB
     # float16 file holds, so each decoder gets (32, 32, 16, 16, 8, 8) and a 2-channel texel embedding.
     "cpu": Preset("cpu", RGB2UVConfig("resnet18", 64, 128, (32, 32, 16, 16, 8, 8), texel_channels=2),
-                  TrainConfig(epochs=20, batch_size=16, lr=1e-3, milestones=(15,), checkpoint_every=50),
+                  # 5 epochs of the bank's 21,420 training images (1,339 steps each at about 1 step/s on 2 cores:
+                  # the 2-hour budget), Adam 1e-3 divided by 10 for the last epoch
+                  TrainConfig(epochs=5, batch_size=16, lr=1e-3, milestones=(4,), checkpoint_every=50),
                   AugmentConfig(scale=(0.9, 1.1), rotation_rad=0.3, shift=0.05),
                   # L_texture (about 3: 1 - SSIM is about 0.3 times 10) at the paper's weight 10 was 97 % of
                   # the loss, at weight 1 still 88 %, and the map did not learn (val MPJPE 7-9 cm root-relative
