@@ -135,6 +135,7 @@ def test_train_then_predict_then_evaluate(tmp_path):
     assert len(hs.sample_id) == 105 and hs.contact is not None and np.isfinite(hs.hand_verts).all()
     with np.load(maps, allow_pickle=False) as m:
         assert m["uv"].shape == (105, 3, 16, 16) and m["texture"].dtype == np.uint8
+        assert float(m["contact_threshold"]) == record["contact_threshold"] and 0 < record["contact_threshold"] < 1
     res = subprocess.run([sys.executable, "-c", "from graspeval.cli import main; main()", "evaluate", str(pred),
                           "--gt", str(DEMO / "gt.npz"), "--out", str(tmp_path / "eval"), "--no-sim",
                           "--no-progress"], capture_output=True, text=True, cwd=REPO,

@@ -61,6 +61,24 @@ def test_training_on_rgb2uv_maps(tmp_path):
     assert load_checkpoint(tmp_path / "run" / "last.pt")["config"]["task"]["data"] == {"maps": True, "noise": None}
 
 
+def test_maps_of_another_resolution_and_their_contact_threshold(tmp_path):
+    """A VAE reads an RGB2UV of another R (its maps carried through the mesh) and takes the contact region at
+    the threshold the maps file records (the RGB2UV checkpoint's, chosen on its validation split)."""
+    from uvmodel.train.graspvae_task import VAEDataset
+    from uvmodel.uv import SynthReader, UVMapper
+    from uvmodel.uv.maps_file import load_maps
+
+    maps = load_maps(write_tiny_maps(tmp_path, 2))  # R 16, as the tiny RGB2UV
+    assert float(maps["contact_threshold"]) == 0.5  # the untrained network's (no validation yet)
+    reader, mapper = SynthReader(DEMO), UVMapper("openhand-right", 8)
+    regions = {}
+    for threshold in (0.0, 1.01):
+        item = VAEDataset(reader, mapper, 64, maps={**maps, "contact_threshold": np.asarray(threshold)})[0]
+        assert item["maps_in"].shape == (4, 8, 8) and int(item["maps_in"].shape[-1]) == mapper.resolution
+        regions[threshold] = item["region"]
+    assert bool(regions[0.0].all()) and not bool(regions[1.01].any())
+
+
 def test_cli_mistakes_exit_2(tmp_path):
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     res = subprocess.run([sys.executable, "-m", "uvmodel", "train", "graspvae", "--data", str(DEMO), "--maps",

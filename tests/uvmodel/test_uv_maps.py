@@ -192,3 +192,30 @@ def test_contact_terms_on_a_region_match_the_whole_hand():
     faces = np.array([[0, 1, 2], [2, 3, 4], [4, 5, 6]])
     assert grow_region(faces, [0], 7).tolist() == [0, 1, 2]
     assert grow_region(faces, [0], 7, rings=2).tolist() == [0, 1, 2, 3, 4]
+
+
+def test_maps_of_another_resolution_are_carried_through_the_mesh(tmp_path):
+    """resample_maps gives the map of the same hand at the VAE's R: close to writing that hand at R directly,
+    and much closer than an image resize (which blends texels across the atlas' seams)."""
+    from uvmodel.uv.maps_file import resample_maps
+
+    layer = HandLayer("openhand-right", dtype=torch.float64)
+    verts = layer(torch.tensor(0.4 * named_pose("fist", layer.data))[None].expand(2, 16, 3).clone()).verts
+    verts = (verts - verts.mean(1, keepdim=True)) / 0.1  # about the coordinate map's normalised range
+    fine, coarse = (UVMapper("openhand-right", r, cache_dir=tmp_path) for r in (64, 32))
+    prob = torch.sigmoid(verts[..., :1] * 3)  # a smooth per-vertex probability
+    maps = {"sample_id": np.array(["a", "b"]), "uv": fine.mesh_to_map(verts).numpy().astype(np.float32),
+            "contact_prob": fine.mesh_to_map(prob).numpy().astype(np.float16), "root_depth": np.ones(2),
+            "image_size": np.asarray(64)}
+    out = resample_maps(maps, coarse, "openhand-right")
+    assert out["uv"].shape == (2, 3, 32, 32) and out["contact_prob"].shape == (2, 1, 32, 32)
+    assert int(out["resampled_from"]) == 64 and out["sample_id"] is maps["sample_id"]
+    inside = coarse.mask.numpy()
+    direct = coarse.mesh_to_map(verts).numpy()
+    err = np.abs(out["uv"] - direct)[:, :, inside]
+    resized = torch.nn.functional.avg_pool2d(torch.as_tensor(maps["uv"]), 2).numpy()
+    err_resize = np.abs(resized - direct)[:, :, inside]
+    assert err.mean() < 0.01 and err.mean() < 0.3 * err_resize.mean(), (err.mean(), err_resize.mean())
+    assert np.abs(out["contact_prob"] - coarse.mesh_to_map(prob).numpy())[:, :, inside].max() < 0.05
+    assert not out["uv"][:, :, ~inside].any()  # outside the atlas stays 0, as every map
+    assert resample_maps(maps, fine, "openhand-right") is maps

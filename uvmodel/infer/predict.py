@@ -145,8 +145,9 @@ def predict_images(model, images, K, object_id: list[str], object_pose, hand_box
 
 
 def write_prediction(out: Path, ids, objects, poses, pred: Prediction, hand_model: str, record: dict,
-                     maps: Path | None = None) -> Path:
-    """Write the schema v1 file (validated by graspeval first), pred.json beside it and, with ``maps``, the UV maps."""
+                     maps: Path | None = None, contact_threshold: float = 0.5) -> Path:
+    """Write the schema v1 file (validated by graspeval first), pred.json beside it and, with ``maps``, the UV maps
+    (with ``contact_threshold``, the probability at which the network's contact decision was made)."""
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     write_hand_set(out, sample_id=ids, hand_verts=pred.verts, hand_model=hand_model, object_id=objects,
@@ -155,7 +156,8 @@ def write_prediction(out: Path, ids, objects, poses, pred: Prediction, hand_mode
         np.savez_compressed(maps, sample_id=np.asarray(ids), uv=pred.uv, contact_prob=pred.contact_prob.astype(np.float16),
                             texture=(pred.texture * 255 + 0.5).astype(np.uint8), K_crop=pred.K_crop,
                             root_depth=pred.root_depth, image_size=np.asarray(pred.image_size),
-                            object_id=np.asarray(objects), object_pose=poses.astype(np.float32))
+                            object_id=np.asarray(objects), object_pose=poses.astype(np.float32),
+                            contact_threshold=np.asarray(float(contact_threshold)))
     out.with_name(out.stem + ".json").write_text(json.dumps({**record, "written": time.strftime("%Y-%m-%d %H:%M:%S"),
                                                              "maps": None if maps is None else str(maps)},
                                                             indent=1, sort_keys=True) + "\n")
@@ -191,4 +193,5 @@ def run_predict(checkpoint: Path, data: Path, out: Path, maps: Path | None, root
                             "pose only)" if root == "object" else "ground-truth wrist depth (as many published "
                             "evaluations assume)"),
               "data": str(data), "n_samples": len(ids), "hand_model": reader.hand_model}
-    return write_prediction(out, ids, objects, poses, pred, reader.hand_model, record, maps)
+    record["contact_threshold"] = float(model.contact_threshold)
+    return write_prediction(out, ids, objects, poses, pred, reader.hand_model, record, maps, model.contact_threshold)

@@ -18,6 +18,7 @@ from uvmodel.train import losses
 from uvmodel.uv.camera import uvd_to_xyz
 from uvmodel.uv.dataset import DataConfig, HandObjectDataset, library_mesh
 from uvmodel.uv.mapper import UVMapper
+from uvmodel.uv.maps_file import resample_maps
 
 __all__ = ["PENE_REGIONS", "VAEDataset", "VAETask", "VAEWeights"]
 
@@ -55,7 +56,7 @@ class VAEDataset(torch.utils.data.Dataset):
     predicted probability with maps, the true mask without); P (3, R, R) and M (1, R, R) targets; verts (V, 3) metres;
     K (3, 3); root_depth () true wrist depth, root_hat () the one P_hat is decoded with; object_points
     (N, 3) metres, the object's surface samples in the camera frame relative to P_hat's wrist;
-    object_pose (4, 4); region (V,) bool, the contact region (predicted contact with maps, else the true).
+    object_pose (4, 4); region (V,) bool, the contact region (with maps the predicted one, at the file's contact_threshold; else the true).
     """
 
     def __init__(self, reader, mapper, image_size: int, maps: dict | None = None, noise: float = 0.02,
@@ -69,9 +70,11 @@ class VAEDataset(torch.utils.data.Dataset):
         self.epoch = 0
         self.maps, self.row, self.indices = maps, None, list(range(len(self.base)))
         if maps is not None:
-            if int(maps["image_size"]) != image_size or maps["uv"].shape[-1] != mapper.resolution:
-                raise ValueError(f"maps: made at image size {int(maps['image_size'])}, R {maps['uv'].shape[-1]}; "
-                                 f"expected {image_size}, {mapper.resolution}")
+            if int(maps["image_size"]) != image_size:
+                raise ValueError(f"maps: made at image size {int(maps['image_size'])}; expected {image_size}")
+            maps = self.maps = resample_maps(maps, mapper, reader.hand_model)  # RGB2UV's R may differ from this network's
+            # the contact region at RGB2UV's own decision threshold (chosen on its validation split; older files: 0.5)
+            self.threshold = float(maps.get("contact_threshold", 0.5))
             # the samples are those RGB2UV predicted (all of the folder, or a part of it)
             self.row = {str(s): i for i, s in enumerate(maps["sample_id"])}
             where = {r["id"]: i for i, r in enumerate(reader.records)}
@@ -94,7 +97,7 @@ class VAEDataset(torch.utils.data.Dataset):
             P_hat = torch.as_tensor(self.maps["uv"][r], dtype=torch.float32)
             root_hat = torch.tensor(float(self.maps["root_depth"][r]), dtype=torch.float32)
             prob = torch.as_tensor(self.maps["contact_prob"][r], dtype=torch.float32)
-            region = self.mapper.map_to_mesh(prob[None].double())[0, :, 0] >= 0.5
+            region = self.mapper.map_to_mesh(prob[None].double())[0, :, 0] >= self.threshold
             contact_map = prob
         else:
             rng = np.random.default_rng([self.seed, self.epoch, int(index), 3])
