@@ -4,7 +4,7 @@ Usage: .venv/bin/python scripts/rgb2uv_report.py CKPT [--run RUN_DIR] [--data as
        [--work /tmp/rgb2uv_report] [--workers 2]
 
 Runs, with the project's own commands: `uvmodel predict` in both root modes, `graspeval evaluate` on each
-(the simulation on the `object` mode run), the prediction sheet of six samples, and copies the run's
+(the simulation on the `object` mode run), the prediction and texture / contact sheets of six samples, and copies the run's
 history.csv / curves.png when --run is given. The prediction files stay in --work (not committed).
 """
 
@@ -47,7 +47,8 @@ def main() -> None:
     for root in ("object", "gt"):
         pred = args.work / f"pred_{root}.npz"
         seconds[f"predict_{root}"] = _run([str(bin_dir / "uvmodel"), "predict", "--checkpoint", args.checkpoint,
-                                           "--data", str(args.data), "--out", str(pred), "--root", root])
+                                           "--data", str(args.data), "--out", str(pred), "--root", root,
+                                           "--save-maps", str(args.work / f"maps_{root}.npz")])
         ev = args.work / f"eval_{root}"
         shutil.rmtree(ev, ignore_errors=True)
         cmd = [str(bin_dir / "graspeval"), "evaluate", str(pred), "--gt", str(args.data / "gt.npz"), "--out",
@@ -55,11 +56,13 @@ def main() -> None:
         seconds[f"evaluate_{root}"] = _run(cmd)
         metrics[root] = json.loads((ev / "metrics.json").read_text())
     from graspeval.files import sha256_file
-    from uvmodel.infer.pictures import write_prediction_sheet
+    from uvmodel.infer.pictures import write_prediction_sheet, write_texture_contact_sheet
 
     ids = json.loads((args.data / "index.json").read_text())["samples"]
     pick = [ids[i]["id"] for i in (0, 17, 33, 50, 71, 96)]
     write_prediction_sheet(args.data, args.work / "pred_object.npz", args.out / "predictions.png", pick)
+    write_texture_contact_sheet(args.data, args.work / "pred_object.npz", args.work / "maps_object.npz",
+                                args.out / "texture_contact.png", pick)
     if args.run is not None:
         for name in ("history.csv", "curves.png"):
             shutil.copy(args.run / name, args.out / name)
@@ -67,6 +70,7 @@ def main() -> None:
     table = ["| metric | root `object` (image + object pose) | root `gt` (true wrist depth) |", "|---|---|---|"]
     table += [f"| {label} | {fmt(metrics['object'].get(k))} | {fmt(metrics['gt'].get(k))} |" for k, label in ROWS]
     sim = metrics["object"]["protocol"].get("simulation_status", "")
+    ckpt_threshold = json.loads((args.work / "pred_object.json").read_text()).get("contact_threshold", 0.5)
     text = f"""# RGB2UV on the demo split
 
 Checkpoint `{args.checkpoint}` (sha256 `{sha256_file(args.checkpoint)}`), scored on `{args.data}`
@@ -78,7 +82,10 @@ on {time.strftime('%Y-%m-%d')}; predict {seconds['predict_object']:.0f} s, evalu
 {chr(10).join(table)}
 
 `predictions.png`: per row, the input image, the predicted mesh (red) over it, ground truth (green) and
-prediction from the camera, and both from the side (90 degrees about image-down). `curves.png` and
+prediction from the camera, and both from the side (90 degrees about image-down). `texture_contact.png`: per
+row, the image, the predicted mesh rendered with the predicted texture map, that map (R x R, grey outside the
+atlas), and contact on the predicted mesh (yellow: predicted and true, red: predicted only, green: true only,
+decided at the checkpoint's threshold {ckpt_threshold}). `curves.png` and
 `history.csv`: the training run (train losses, validation MPJPE / MPVPE / contact IoU per epoch).
 """
     (args.out / "README.md").write_text(text)

@@ -136,3 +136,32 @@ def test_python_entry_point_on_full_images(tmp_path):
     assert np.allclose(out.verts, ref.verts, atol=2e-3)  # crops differ only by the box rule's rounding
     with pytest.raises(ValueError, match="expected K"):
         predict_images(model, np.zeros((1, 64, 64, 3), np.uint8), np.eye(3)[None], ["x", "y"], np.eye(4)[None])
+
+
+def test_texture_contact_sheet_shows_the_predicted_texture_and_contact(tmp_path):
+    """The sheet of scripts/rgb2uv_report.py: one row per sample, four panels; the texture panel coloured from the
+    maps file on the atlas; the contact panel yellow where prediction and truth agree on contact, green where only
+    the truth has it (here the true hands, predicted contact = the truth on sample 17, none on sample 1)."""
+    from PIL import Image
+
+    from graspeval.io.schema import read_hand_set, write_hand_set
+    from tiny_maps import DEMO, write_tiny_maps
+    from uvmodel.infer.pictures import write_texture_contact_sheet
+
+    maps = write_tiny_maps(tmp_path, 18)
+    gt = read_hand_set(DEMO / "gt.npz")
+    rows = [list(gt.sample_id).index(s) for s in ("000017", "000001")]
+    said = gt.contact[rows].copy()
+    said[1] = False
+    write_hand_set(tmp_path / "hands.npz", sample_id=gt.sample_id[rows], hand_verts=gt.hand_verts[rows],
+                   hand_model=str(gt.hand_model), object_id=gt.object_id[rows], object_pose=gt.object_pose[rows],
+                   contact=said)
+    out = write_texture_contact_sheet(DEMO, tmp_path / "hands.npz", maps, tmp_path / "sheet.png",
+                                      ["000017", "000001"], size=96)
+    sheet = np.asarray(Image.open(out).convert("RGB")).astype(int)
+    assert sheet.shape == (192, 384, 3)
+    assert (np.abs(sheet[:96, 192:288] - 64).sum(-1) > 0).mean() > 0.2  # atlas texels are not the grey background
+    r, g, b = (sheet[..., 288:384, c] for c in range(3))
+    yellow, green = (r > b + 60) & (g > b + 60), (g > r + 30) & (g > b + 30)
+    assert yellow[:96].any() and not green[:96].any()
+    assert green[96:].any() and not yellow[96:].any()

@@ -15,7 +15,7 @@ from graspeval.io.schema import read_hand_set
 from graspeval.metrics.penetration import ObjectGeometry, penetration_depth_details
 from uvmodel.render import render_mesh
 
-__all__ = ["write_prediction_sheet", "write_refine_sheet"]
+__all__ = ["write_prediction_sheet", "write_refine_sheet", "write_texture_contact_sheet"]
 
 _GT_RGB, _PRED_RGB = (0.35, 0.8, 0.35), (0.9, 0.35, 0.3)
 
@@ -75,6 +75,67 @@ def write_prediction_sheet(data: str | Path, pred_file: str | Path, out: str | P
         side = [((v - centre) @ R.T) + np.array([0.0, 0.0, dist]) for v in (gt, pv)]
         side_img = _render(side, [_GT_RGB, _PRED_RGB], faces, Kside, size)
         rows.append(np.hstack([(bg * 255).astype(np.uint8), over, both, side_img]))
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    Image.fromarray(np.vstack(rows)).save(out)
+    return out
+
+
+def write_texture_contact_sheet(data: str | Path, pred_file: str | Path, maps_file: str | Path, out: str | Path,
+                                sample_ids: list[str], size: int = 192) -> Path:
+    """A PNG with one row per sample, each panel a window about the true hand: image | the predicted mesh rendered
+    with the predicted texture map, from the camera | the texture map itself (R x R, atlas texels only) | contact on the predicted mesh from the camera:
+    predicted and true (yellow), predicted only (red), true only (green), neither (skin).
+
+    data: a ``uvmodel synth`` folder; pred_file: RGB2UV's schema v1 file on those samples (its ``contact``);
+    maps_file: the ``--save-maps`` file of the same run (its ``texture``).
+    """
+    from uvmodel.uv import UVMapper
+    from uvmodel.uv.texture_render import render_textured
+
+    data = Path(data)
+    pred = read_hand_set(pred_file)
+    with np.load(maps_file, allow_pickle=False) as m:
+        texture, map_ids = m["texture"], [str(s) for s in m["sample_id"]]
+    mapper = UVMapper(str(pred.hand_model), texture.shape[-1])
+    atlas = mapper.mask.numpy()
+    index = {r["id"]: r for r in json.loads((data / "index.json").read_text())["samples"]}
+    faces = load_topology(str(pred.hand_model)).faces
+    pos, mpos = {sid: i for i, sid in enumerate(pred.sample_id)}, {sid: i for i, sid in enumerate(map_ids)}
+    rows = []
+    for sid in sample_ids:
+        rec = index[sid]
+        image = np.asarray(Image.open(data / rec["image"]).convert("RGB"))
+        with np.load(data / rec["labels"], allow_pickle=False) as lab:
+            K, true = lab["K"].astype(np.float64), lab["contact"].astype(bool)
+            px = lab["hand_verts"].astype(np.float64) @ K.T
+        pv = pred.hand_verts[pos[sid]].astype(np.float64)
+        # a square window 1.6 x the true hand's image extent: every panel shows the hand, not the whole frame
+        px = px[:, :2] / px[:, 2:3]
+        centre, side = (px.min(0) + px.max(0)) / 2, 1.6 * float((px.max(0) - px.min(0)).max())
+        x0, y0 = centre - side / 2
+        Ks = K.copy()
+        Ks[0, 2], Ks[1, 2] = K[0, 2] - x0, K[1, 2] - y0
+        Ks[:2] *= size / side
+        window = Image.fromarray(image).crop((int(round(x0)), int(round(y0)), int(round(x0 + side)),
+                                              int(round(y0 + side))))
+        bg = np.asarray(window.resize((size, size), Image.BILINEAR), np.float32) / 255.0
+        tex = texture[mpos[sid]].astype(np.float32) / 255.0
+        shown = render_textured(mapper, torch.as_tensor(pv, dtype=torch.float32)[None], torch.as_tensor(tex)[None],
+                                torch.as_tensor(Ks, dtype=torch.float32)[None], (size, size))
+        textured = np.where(shown.mask[0].numpy()[..., None], shown.image[0].permute(1, 2, 0).numpy(), 1.0)
+        tex_img = np.where(atlas[..., None], tex.transpose(1, 2, 0), 0.25)
+        tex_img = np.asarray(Image.fromarray((tex_img * 255).astype(np.uint8)).resize((size, size), Image.NEAREST))
+        said = pred.contact[pos[sid]].astype(bool) if pred.contact is not None else np.zeros(len(pv), bool)
+        colours = np.tile(np.array(_HAND_RGB), (len(pv), 1))
+        colours[said & true], colours[said & ~true], colours[~said & true] = (0.95, 0.85, 0.1), (0.9, 0.2, 0.2), \
+            (0.2, 0.75, 0.3)
+        vt = torch.as_tensor(pv, dtype=torch.float32)[None]
+        lit = render_mesh(vt, torch.as_tensor(np.array(faces), dtype=torch.long), torch.as_tensor(Ks, dtype=torch.float32)[None],
+                          (size, size), torch.as_tensor(colours, dtype=torch.float32)[None], ambient=0.5)
+        contact = np.where(lit.mask[0].numpy()[..., None], lit.image[0].permute(1, 2, 0).numpy(), 1.0)
+        rows.append(np.hstack([(bg * 255).astype(np.uint8), (np.clip(textured, 0, 1) * 255).astype(np.uint8),
+                               tex_img, (np.clip(contact, 0, 1) * 255).astype(np.uint8)]))
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     Image.fromarray(np.vstack(rows)).save(out)
