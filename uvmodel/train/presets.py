@@ -40,9 +40,9 @@ _RGB2UV = {
     # threshold, 0.86 even at infinite R). Widths: ResNet18 is 11.2 M parameters of the 12.5 M that a 25 MB
     # float16 file holds, so each decoder gets (32, 32, 16, 16, 8, 8) and a 2-channel texel embedding.
     "cpu": Preset("cpu", RGB2UVConfig("resnet18", 64, 128, (32, 32, 16, 16, 8, 8), texel_channels=2),
-                  # 5 epochs of the bank's 21,420 training images (1,339 steps each at about 1 step/s on 2 cores:
-                  # the 2-hour budget), Adam 1e-3 divided by 10 for the last epoch
-                  TrainConfig(epochs=5, batch_size=16, lr=1e-3, milestones=(4,), checkpoint_every=50),
+                  # 4 epochs of the bank's 21,420 training images (1,339 steps each at 1.14 steps/s on 2 cores,
+                  # about 80 minutes), Adam 1e-3 divided by 10 for the last epoch
+                  TrainConfig(epochs=4, batch_size=16, lr=1e-3, milestones=(3,), checkpoint_every=50),
                   AugmentConfig(scale=(0.9, 1.1), rotation_rad=0.3, shift=0.05),
                   # L_texture (about 3: 1 - SSIM is about 0.3 times 10) at the paper's weight 10 was 97 % of
                   # the loss, at weight 1 still 88 %, and the map did not learn (val MPJPE 7-9 cm root-relative
@@ -50,7 +50,11 @@ _RGB2UV = {
                   # detached map, it trains the texture decoder and the encoder, never the coordinate map.
                   # Contact: a positive-weighted BCE plus Dice on the interpolated labels (the paper's L1 on
                   # M_con learned "no contact anywhere": contact texels are 0.8 % of the atlas).
-                  LossWeights(texture=0.1, contact_form="bce+dice", contact_target="interpolated",
+                  # Its weight is 1, not the paper's 10 (the paper's 10 is for its L1): at 10, after one epoch on the
+                  # bank, the contact term was 95 % of the loss and its gradient on the shared encoder 3.4 x L_P's
+                  # (11 x at initialisation), and validation MPJPE was 7.4 cm root-relative where the shared-trunk
+                  # preset had reached 4.1 cm in fewer steps (assets/models/README.md).
+                  LossWeights(contact=1.0, texture=0.1, contact_form="bce+dice", contact_target="interpolated",
                               texture_geometry="detached")),
     "tiny": Preset("tiny", RGB2UVConfig("resnet18", 64, 16, (16, 16, 8)),
                    TrainConfig(epochs=2, batch_size=4, lr=1e-3, steps_per_epoch=3, checkpoint_every=2), None),
