@@ -1,0 +1,62 @@
+"""How much of the shared encoder's gradient each RGB2UV loss term makes, on one batch of a training folder.
+
+Usage: .venv/bin/python scripts/rgb2uv_grad_shares.py [CKPT] [--data data/train] [--preset cpu] [--contact-weight W]
+
+Per term (L_P, L_grad, L_Mcon, L_texture, each times the preset's weight, or W for L_Mcon): its value and the norm
+of its gradient on the encoder's parameters, at CKPT's weights (a training run's last.pt / best.pt) or at the
+preset's initialisation (seed 0) without one. Sixteen samples, every 100th of the folder, augmented as in training.
+It is the measurement behind the cpu preset's contact weight (uvmodel/train/presets.py).
+"""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import replace
+
+import torch
+
+from uvmodel.checkpoint import load_checkpoint
+from uvmodel.train import losses
+from uvmodel.train.commands import rgb2uv_datasets
+from uvmodel.train.presets import rgb2uv_preset
+from uvmodel.train.rgb2uv_task import RGB2UVTask, contact_target, contact_term
+from uvmodel.uv.decode import object_hint
+from uvmodel.uv.texture_render import texture_loss_inputs
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("checkpoint", nargs="?")
+    ap.add_argument("--data", default="data/train")
+    ap.add_argument("--preset", default="cpu")
+    ap.add_argument("--contact-weight", type=float)
+    args = ap.parse_args()
+    torch.manual_seed(0)
+    p = rgb2uv_preset(args.preset)
+    w = p.weights if args.contact_weight is None else replace(p.weights, contact=args.contact_weight)
+    task = RGB2UVTask(p.net, w, preset=args.preset)
+    model = task.build_model()
+    if args.checkpoint:
+        model.load_state_dict(load_checkpoint(args.checkpoint)["model"])
+    train_set, _ = rgb2uv_datasets(p.net, p.augment, args.data, args.data, 0, task.mapper)
+    batch = torch.utils.data.default_collate([train_set[i] for i in range(0, 100 * 16, 100)])
+    encoder = [q for n, q in model.named_parameters() if n.startswith("encoder")]
+    out = model(batch["image"], object_hint(batch["object_centre"], batch["K"], p.net.image_size))
+    M = batch["M"]
+    terms = {"L_P": w.uv * losses.uv_loss(out.uv, batch["P"], M),
+             "L_grad": w.grad * losses.gradient_loss(out.uv, batch["P"], M),
+             "L_Mcon": w.contact * contact_term(out.contact_logits, contact_target(task.mapper, batch, w), M, w)}
+    uv = out.uv.detach() if w.texture_geometry == "detached" else out.uv
+    rendered, s_gt, _ = texture_loss_inputs(task.mapper, uv, out.texture, batch["image"], batch["verts"], batch["K"],
+                                            batch["root_depth"])
+    terms["L_texture"] = w.texture * losses.texture_loss(rendered.image, batch["image"], s_gt, w.ssim)[0]
+    print(f"{args.checkpoint or 'initialisation'}, preset {args.preset}, contact weight {w.contact:g}")
+    for name, term in terms.items():
+        model.zero_grad()
+        term.backward(retain_graph=True)
+        norm = torch.sqrt(sum((q.grad ** 2).sum() for q in encoder if q.grad is not None)).item()
+        print(f"{name:10s} weighted value {term.item():9.4f}  encoder gradient norm {norm:.4g}")
+
+
+if __name__ == "__main__":
+    main()
