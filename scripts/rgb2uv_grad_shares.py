@@ -2,7 +2,8 @@
 
 Usage: .venv/bin/python scripts/rgb2uv_grad_shares.py [CKPT] [--data data/train] [--preset cpu] [--contact-weight W]
 
-Per term (L_P, L_grad, L_Mcon, L_texture, each times the preset's weight, or W for L_Mcon): its value and the norm
+Per term of ``RGB2UVTask.terms`` (uv = L_P, grad, contact = L_Mcon, verts = L_V, texture, root; each times the
+preset's weight, or W for the contact term): its value and the norm
 of its gradient on the encoder's parameters, at CKPT's weights (a training run's last.pt / best.pt) or at the
 preset's initialisation (seed 0) without one. Sixteen samples, every 100th of the folder, augmented as in training.
 It is the measurement behind the cpu preset's contact weight (uvmodel/train/presets.py).
@@ -16,12 +17,9 @@ from dataclasses import replace
 import torch
 
 from uvmodel.checkpoint import load_checkpoint
-from uvmodel.train import losses
 from uvmodel.train.commands import rgb2uv_datasets
 from uvmodel.train.presets import rgb2uv_preset
-from uvmodel.train.rgb2uv_task import RGB2UVTask, contact_target, contact_term
-from uvmodel.uv.decode import object_hint
-from uvmodel.uv.texture_render import texture_loss_inputs
+from uvmodel.train.rgb2uv_task import RGB2UVTask
 
 
 def main() -> None:
@@ -41,15 +39,7 @@ def main() -> None:
     train_set, _ = rgb2uv_datasets(p.net, p.augment, args.data, args.data, 0, task.mapper)
     batch = torch.utils.data.default_collate([train_set[i] for i in range(0, 100 * 16, 100)])
     encoder = [q for n, q in model.named_parameters() if n.startswith("encoder")]
-    out = model(batch["image"], object_hint(batch["object_centre"], batch["K"], p.net.image_size))
-    M = batch["M"]
-    terms = {"L_P": w.uv * losses.uv_loss(out.uv, batch["P"], M),
-             "L_grad": w.grad * losses.gradient_loss(out.uv, batch["P"], M),
-             "L_Mcon": w.contact * contact_term(out.contact_logits, contact_target(task.mapper, batch, w), M, w)}
-    uv = out.uv.detach() if w.texture_geometry == "detached" else out.uv
-    rendered, s_gt, _ = texture_loss_inputs(task.mapper, uv, out.texture, batch["image"], batch["verts"], batch["K"],
-                                            batch["root_depth"])
-    terms["L_texture"] = w.texture * losses.texture_loss(rendered.image, batch["image"], s_gt, w.ssim)[0]
+    terms = {k: getattr(w, k) * v for k, v in task.terms(model, batch).items() if k != "pixel"}
     print(f"{args.checkpoint or 'initialisation'}, preset {args.preset}, contact weight {w.contact:g}")
     for name, term in terms.items():
         model.zero_grad()

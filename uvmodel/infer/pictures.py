@@ -20,14 +20,16 @@ __all__ = ["write_prediction_sheet", "write_refine_sheet", "write_texture_contac
 _GT_RGB, _PRED_RGB = (0.35, 0.8, 0.35), (0.9, 0.35, 0.3)
 
 
-def _render(verts_list, colours, faces, K, size, background=None) -> np.ndarray:
-    """(size, size, 3) uint8: the meshes (each (V, 3) metres, camera frame) drawn together with their colours."""
+def _render(verts_list, colours, faces, K, size, background=None, ambient: float = 0.35) -> np.ndarray:
+    """(size, size, 3) uint8: the meshes (each (V, 3) metres, camera frame) drawn together with their colours
+    (each an RGB, or (V, 3) per vertex)."""
     V = len(verts_list[0])
     verts = torch.as_tensor(np.concatenate(verts_list), dtype=torch.float32)[None]
     all_faces = torch.cat([torch.as_tensor(faces, dtype=torch.long) + i * V for i in range(len(verts_list))])
-    cols = torch.as_tensor(np.concatenate([np.tile(c, (V, 1)) for c in colours]), dtype=torch.float32)[None]
+    cols = torch.as_tensor(np.concatenate([np.broadcast_to(np.asarray(c, np.float64), (V, 3)) for c in colours]),
+                           dtype=torch.float32)[None]
     out = render_mesh(verts, all_faces, torch.as_tensor(K, dtype=torch.float32)[None], (size, size), cols,
-                      ambient=0.35)
+                      ambient=ambient)
     image = out.image[0].permute(1, 2, 0).numpy()
     mask = out.mask[0].numpy()[..., None]
     base = np.full_like(image, 1.0) if background is None else background
@@ -83,9 +85,10 @@ def write_prediction_sheet(data: str | Path, pred_file: str | Path, out: str | P
 
 def write_texture_contact_sheet(data: str | Path, pred_file: str | Path, maps_file: str | Path, out: str | Path,
                                 sample_ids: list[str], size: int = 192) -> Path:
-    """A PNG with one row per sample, each panel a window about the true hand: image | the predicted mesh rendered
-    with the predicted texture map, from the camera | the texture map itself (R x R, atlas texels only) | contact on the predicted mesh from the camera:
-    predicted and true (yellow), predicted only (red), true only (green), neither (skin).
+    """A PNG with one row per sample, each panel a window about the true hand: image | the predicted mesh
+    rendered with the predicted texture map, from the camera | the texture map itself (R x R, atlas texels only)
+    | contact on the predicted mesh from the camera: predicted and true (yellow), predicted only (red), true only
+    (green), neither (skin).
 
     data: a ``uvmodel synth`` folder; pred_file: RGB2UV's schema v1 file on those samples (its ``contact``);
     maps_file: the ``--save-maps`` file of the same run (its ``texture``).
@@ -130,12 +133,9 @@ def write_texture_contact_sheet(data: str | Path, pred_file: str | Path, maps_fi
         colours = np.tile(np.array(_HAND_RGB), (len(pv), 1))
         colours[said & true], colours[said & ~true], colours[~said & true] = (0.95, 0.85, 0.1), (0.9, 0.2, 0.2), \
             (0.2, 0.75, 0.3)
-        vt = torch.as_tensor(pv, dtype=torch.float32)[None]
-        lit = render_mesh(vt, torch.as_tensor(np.array(faces), dtype=torch.long), torch.as_tensor(Ks, dtype=torch.float32)[None],
-                          (size, size), torch.as_tensor(colours, dtype=torch.float32)[None], ambient=0.5)
-        contact = np.where(lit.mask[0].numpy()[..., None], lit.image[0].permute(1, 2, 0).numpy(), 1.0)
+        contact = _render([pv], [colours], faces, Ks, size, ambient=0.5)
         rows.append(np.hstack([(bg * 255).astype(np.uint8), (np.clip(textured, 0, 1) * 255).astype(np.uint8),
-                               tex_img, (np.clip(contact, 0, 1) * 255).astype(np.uint8)]))
+                               tex_img, contact]))
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     Image.fromarray(np.vstack(rows)).save(out)

@@ -101,6 +101,12 @@ class RGB2UVTask:
         return record
 
     def loss(self, model, batch: dict) -> tuple[torch.Tensor, dict[str, float]]:
+        parts = self.terms(model, batch)
+        total = sum(getattr(self.weights, k) * v for k, v in parts.items() if k != "pixel")
+        return total, {k: float(v.detach()) for k, v in parts.items()}
+
+    def terms(self, model, batch: dict) -> dict[str, torch.Tensor]:
+        """The loss terms on ``batch``, unweighted (``pixel`` is a part of ``texture``, reported alone)."""
         w, S = self.weights, self.net.image_size
         mapper = self.mapper.to(batch["image"].device)
         out = model(batch["image"], object_hint(batch["object_centre"], batch["K"], S))
@@ -118,8 +124,7 @@ class RGB2UVTask:
                                                     batch["K"], gt_root)
             parts["texture"], parts["pixel"] = losses.texture_loss(rendered.image, batch["image"], s_gt, w.ssim)
         parts["root"] = losses.root_loss(batch["object_centre"][:, 2] + out.root_offset, gt_root)
-        total = sum(getattr(w, k) * v for k, v in parts.items() if k != "pixel")
-        return total, {k: float(v.detach()) for k, v in parts.items()}
+        return parts
 
     def validate(self, model, dataset) -> dict[str, float]:
         return validate_rgb2uv(model, dataset, self.mapper, self.topology, self.net.image_size, self.net.root)
