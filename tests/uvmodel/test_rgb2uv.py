@@ -28,10 +28,33 @@ def test_output_shapes(backbone, S, R):
     (dict(image_size=64, uv_resolution=48), "uv_resolution: expected"),
     (dict(image_size=64, uv_resolution=2), "uv_resolution: expected"),
     (dict(image_size=64, uv_resolution=64, decoder_channels=(8, 8)), "decoder_channels: expected at least 5"),
+    (dict(encoder_stages=3), "encoder_stages: expected 4 or 5"),
+    (dict(image_size=72, encoder_stages=4), "image_size: expected a multiple of 16"),
+    (dict(image_size=64, uv_resolution=4, encoder_stages=4), "uv_resolution: expected image_size / 16"),
 ])
 def test_bad_options(kwargs, message):
     with pytest.raises(ValueError, match=message):
         RGB2UVConfig(**kwargs)
+
+
+def test_encoder_cut_after_layer3():
+    """encoder_stages=4: no layer4 (no parameter of it, none in the state dict), the bottleneck is layer3's
+    stride-16 map, one decoder stage fewer for the same R, and the same output shapes."""
+    torch.manual_seed(0)
+    full = RGB2UV(RGB2UVConfig("resnet18", 64, 32, (16, 16, 8, 8)))
+    cut = RGB2UV(RGB2UVConfig("resnet18", 64, 32, (16, 16, 8), encoder_stages=4))
+    assert cut.config.n_stages == 3 and full.config.n_stages == 4
+    assert not any(k.startswith("encoder.net.layer4") for k in cut.state_dict())
+    assert any(k.startswith("encoder.net.layer4") for k in full.state_dict())
+    assert cut.root_head[0].in_features == 256 + 3 and full.root_head[0].in_features == 512 + 3
+    n_layer4 = sum(p.numel() for p in full.encoder.net.layer4.parameters())
+    assert sum(p.numel() for p in cut.encoder.parameters()) == sum(p.numel() for p in full.encoder.parameters()) - n_layer4
+    feats = cut.encoder(torch.rand(2, 3, 64, 64))
+    assert [f.shape[-1] for f in feats] == [32, 16, 8, 4]
+    out = cut(torch.rand(2, 3, 64, 64), torch.zeros(2, 3))
+    assert out.uv.shape == (2, 3, 32, 32) and out.contact_logits.shape == (2, 1, 32, 32)
+    # the first decoder stage (4 -> 8 texels) takes layer2's stride-8 map as its skip
+    assert cut.uv_branch.decoder.skips == [2, 1, 0]
 
 
 def test_bad_input_shape_is_named():

@@ -34,9 +34,9 @@ class RGB2UVConfig:
     backbone: one of ``BACKBONES`` (the paper: resnet50).
     image_size: side in pixels of the square input crop (ours: the paper gives no input size).
     uv_resolution: R, texels per side of the output maps (ours: the paper gives no UV resolution). R must be
-        image_size / 32 times a power of two, at least image_size / 16.
+        the bottleneck's side (image_size / 32, or / 16 with ``encoder_stages=4``) times a power of two >= 2.
     decoder_channels: output channels of the decoder stages, from the bottleneck outwards (one per
-        stage; the decoder has log2(32 R / image_size) stages, extra entries are ignored); with
+        stage; the decoder has log2(R / bottleneck side) stages, extra entries are ignored); with
         ``decoders="separate"`` each of the three decoders has these widths.
     decoders: "separate" (the paper's "three decoders": one U-Net decoder per output, P, M_con and texture,
         each with the encoder's skips, its own texel embedding and head, so a loss on one output does not
@@ -50,6 +50,10 @@ class RGB2UVConfig:
         where the object centre is; the maps' decoders see the image alone.
     root_scale_m: metres per unit of the root head's raw output.
     texel_channels: channels of a learned per-texel embedding (R x R) given to the heads, 0 for none.
+    encoder_stages: how many of the ResNet's five stages the encoder keeps (ours): 5, the whole ResNet
+        (bottleneck at stride 32), or 4, cut after layer3 (bottleneck at stride 16). On 64 px crops layer4
+        sees a 2 x 2 map yet holds 8.4 M of ResNet18's 11.2 M parameters; without it a 25 MB float16 file
+        has room for wider decoders.
 
     Convention (why the decoder is told where it is): the output lives in UV space, where every texel is
     one fixed point of the hand surface, but convolutions are translation-equivariant and the skip
@@ -66,6 +70,7 @@ class RGB2UVConfig:
     root_scale_m: float = 0.1
     texel_channels: int = 8
     decoders: str = "separate"
+    encoder_stages: int = 5
 
     def __post_init__(self) -> None:
         if self.decoders not in DECODER_MODES:
@@ -74,20 +79,28 @@ class RGB2UVConfig:
             raise ValueError(f"backbone: expected one of {BACKBONES}, got {self.backbone!r}")
         if self.root not in ROOT_MODES:
             raise ValueError(f"root: expected one of {ROOT_MODES}, got {self.root!r}")
-        if self.image_size % 32:
-            raise ValueError(f"image_size: expected a multiple of 32, got {self.image_size}")
-        ratio = self.uv_resolution * 32 / self.image_size
+        if self.encoder_stages not in (4, 5):
+            raise ValueError(f"encoder_stages: expected 4 or 5, got {self.encoder_stages!r}")
+        stride = self.bottleneck_stride
+        if self.image_size % stride:
+            raise ValueError(f"image_size: expected a multiple of {stride}, got {self.image_size}")
+        ratio = self.uv_resolution * stride / self.image_size
         if ratio < 2 or ratio != 2 ** round(math.log2(ratio)):
-            raise ValueError(f"uv_resolution: expected image_size / 32 times a power of two >= 2 "
+            raise ValueError(f"uv_resolution: expected image_size / {stride} times a power of two >= 2 "
                              f"(image_size {self.image_size}), got {self.uv_resolution}")
         if len(self.decoder_channels) < self.n_stages:
             raise ValueError(f"decoder_channels: expected at least {self.n_stages} entries, "
                              f"got {len(self.decoder_channels)}")
 
     @property
+    def bottleneck_stride(self) -> int:
+        """Stride of the encoder's last kept stage: 32 (whole ResNet) or 16 (cut after layer3)."""
+        return 2 ** self.encoder_stages
+
+    @property
     def n_stages(self) -> int:
-        """Decoder stages: each doubles the resolution, from image_size / 32 to uv_resolution."""
-        return round(math.log2(self.uv_resolution * 32 / self.image_size))
+        """Decoder stages: each doubles the resolution, from the bottleneck's side to uv_resolution."""
+        return round(math.log2(self.uv_resolution * self.bottleneck_stride / self.image_size))
 
 
 @dataclass
@@ -112,16 +125,19 @@ def _conv_block(c_in: int, c_out: int) -> nn.Sequential:
 
 
 class _Encoder(nn.Module):
-    """A torchvision ResNet cut into its five stages (strides 2, 4, 8, 16, 32); random initialisation."""
+    """A torchvision ResNet cut into its five stages (strides 2, 4, 8, 16, 32), or its first four (layer4
+    removed); random initialisation."""
 
-    def __init__(self, backbone: str) -> None:
+    def __init__(self, backbone: str, stages: int = 5) -> None:
         super().__init__()
         import torchvision  # lazy: 1.4 s on top of torch, needed only to build a network (not for its config)
 
         net = getattr(torchvision.models, backbone)(weights=None)
         self.net = net
-        self.channels = _STAGE_CHANNELS[backbone]
+        self.channels = _STAGE_CHANNELS[backbone][:stages]
         del net.fc  # no classifier: the state dict of a torchvision ResNet still loads (strict=False)
+        if stages == 4:
+            del net.layer4
 
     def forward(self, x: torch.Tensor) -> list[torch.Tensor]:
         n = self.net
@@ -129,8 +145,7 @@ class _Encoder(nn.Module):
         s2 = n.layer1(n.maxpool(s1))
         s3 = n.layer2(s2)
         s4 = n.layer3(s3)
-        s5 = n.layer4(s4)
-        return [s1, s2, s3, s4, s5]
+        return [s1, s2, s3, s4, n.layer4(s4)] if len(self.channels) == 5 else [s1, s2, s3, s4]
 
 
 class _Decoder(nn.Module):
@@ -142,13 +157,14 @@ class _Decoder(nn.Module):
 
     def __init__(self, enc_channels: tuple[int, ...], widths: tuple[int, ...], n_stages: int, image_size: int) -> None:
         super().__init__()
-        bottleneck = image_size // 32
-        # encoder stage k (0-based) has resolution image_size / 2^(k+1); stage 4 is the bottleneck
-        self.skips, blocks, c = [], [], enc_channels[4]
+        last = len(enc_channels) - 1  # the bottleneck's stage
+        bottleneck = image_size // 2 ** (last + 1)
+        # encoder stage k (0-based) has resolution image_size / 2^(k+1); stage `last` is the bottleneck
+        self.skips, blocks, c = [], [], enc_channels[last]
         for i in range(n_stages):
             res = bottleneck * 2 ** (i + 1)
             k = round(math.log2(image_size / res)) - 1  # the encoder stage at that resolution
-            skip = k if 0 <= k < 4 else None  # none finer than the first stage (stride 2)
+            skip = k if 0 <= k < last else None  # none finer than the first stage (stride 2)
             self.skips.append(skip)
             c_skip = enc_channels[skip] if skip is not None else 0
             blocks.append(_conv_block(c + c_skip + 2, widths[i]))
@@ -157,7 +173,7 @@ class _Decoder(nn.Module):
         self.out_channels = c
 
     def forward(self, feats: list[torch.Tensor]) -> torch.Tensor:
-        x = feats[4]
+        x = feats[-1]
         for block, skip in zip(self.blocks, self.skips):
             x = nnf.interpolate(x, scale_factor=2, mode="bilinear", align_corners=False)
             if skip is not None:
@@ -214,6 +230,9 @@ class RGB2UV(nn.Module):
           s5 + skips s4..s1 -> texture_branch (decoder, texel embedding, head) -> sigmoid (B, 3, R, R)
           mean(s5) + object hint -> root_head -> wrist depth offset (B,)
 
+    With ``encoder_stages=4`` (the ``cpu`` preset) there is no s5: s4 (stride 16) is the bottleneck and
+    s3..s1 the skips.
+
     ``decoders="shared"``: one ``decoder`` and ``texel_embedding`` feed ``uv_head``, ``contact_head`` and
     ``texture_head`` (the state-dict names of the first cpu checkpoint).
 
@@ -229,7 +248,7 @@ class RGB2UV(nn.Module):
         super().__init__()
         self.config = config
         self.contact_threshold = 0.5
-        self.encoder = _Encoder(config.backbone)
+        self.encoder = _Encoder(config.backbone, config.encoder_stages)
         enc = self.encoder.channels
         if config.decoders == "separate":
             self.uv_branch, self.contact_branch, self.texture_branch = (_Branch(config, enc, c) for c in (3, 1, 3))
@@ -240,7 +259,7 @@ class RGB2UV(nn.Module):
             c = self.decoder.out_channels + e
             self.uv_head, self.contact_head, self.texture_head = _head(c, 3), _head(c, 1), _head(c, 3)
         # wrist depth offset from the pooled bottleneck and where the object centre is in the crop
-        self.root_head = nn.Sequential(nn.Linear(enc[4] + 3, 256), nn.ReLU(inplace=True), nn.Linear(256, 1))
+        self.root_head = nn.Sequential(nn.Linear(enc[-1] + 3, 256), nn.ReLU(inplace=True), nn.Linear(256, 1))
         self.register_buffer("mean", torch.tensor(_MEAN).view(1, 3, 1, 1), persistent=False)
         self.register_buffer("std", torch.tensor(_STD).view(1, 3, 1, 1), persistent=False)
 
@@ -259,7 +278,7 @@ class RGB2UV(nn.Module):
         check_shape("image", image, ("B", 3, S, S))
         check_shape("object_uvd", object_uvd, (image.shape[0], 3))
         feats = self.encoder((image - self.mean) / self.std)
-        pooled = feats[4].mean(dim=(2, 3))
+        pooled = feats[-1].mean(dim=(2, 3))
         hint = torch.cat([object_uvd[:, :2], object_uvd[:, 2:] - 0.5], dim=1)  # depths of about 0.3-0.7 m
         root = self.root_head(torch.cat([pooled, hint], dim=1))[:, 0] * self.config.root_scale_m
         if self.config.decoders == "separate":

@@ -37,9 +37,13 @@ _RGB2UV = {
                     TrainConfig(epochs=80, batch_size=64, lr=1e-4, milestones=(20, 40, 60)), AugmentConfig()),
     # Three decoders at R 128: the contact ceiling (reports/uv/contact_ceiling.md) is 0.96 vertex IoU at R 128
     # with the interpolated target and 0.78 at R 64 (the paper's M_con rule: 0.70 and 0.51 at the best read-back
-    # threshold, 0.86 even at infinite R). Widths: ResNet18 is 11.2 M parameters of the 12.5 M that a 25 MB
-    # float16 file holds, so each decoder gets (32, 32, 16, 16, 8, 8) and a 2-channel texel embedding.
-    "cpu": Preset("cpu", RGB2UVConfig("resnet18", 64, 128, (32, 32, 16, 16, 8, 8), texel_channels=2),
+    # threshold, 0.86 even at infinite R). Widths: the whole ResNet18 is 11.2 M parameters of the 12.5 M that a
+    # 25 MB float16 file holds, which left each decoder (32, 32, 16, 16, 8, 8) (the first bank run,
+    # assets/models/README.md). Cut after layer3 (layer4 saw a 2 x 2 map of the 64 px crop and held 8.4 M
+    # parameters), the encoder is 2.8 M and each decoder gets 4x the width at 8 and 16 texels, (128, 64, 16, 8, 8),
+    # and a 4-channel texel embedding: 5.3 M parameters, 0.81 s per training step of the network against 0.69.
+    "cpu": Preset("cpu", RGB2UVConfig("resnet18", 64, 128, (128, 64, 16, 8, 8), texel_channels=4,
+                                      encoder_stages=4),
                   # 4 epochs of the bank's 21,420 training images (1,339 steps each at 1.14 steps/s on 2 cores,
                   # about 80 minutes), Adam 1e-3 divided by 10 for the last epoch
                   TrainConfig(epochs=4, batch_size=16, lr=1e-3, milestones=(3,), checkpoint_every=50),
