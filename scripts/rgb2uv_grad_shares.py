@@ -16,7 +16,8 @@ from dataclasses import replace
 
 import torch
 
-from uvmodel.checkpoint import load_checkpoint
+from uvmodel.checkpoint import load_checkpoint, model_from_checkpoint
+from uvmodel.nets.rgb2uv import RECORD_DEFAULTS, RGB2UV, RGB2UVConfig
 from uvmodel.train.commands import rgb2uv_datasets
 from uvmodel.train.presets import rgb2uv_preset
 from uvmodel.train.rgb2uv_task import RGB2UVTask
@@ -32,10 +33,13 @@ def main() -> None:
     torch.manual_seed(0)
     p = rgb2uv_preset(args.preset)
     w = p.weights if args.contact_weight is None else replace(p.weights, contact=args.contact_weight)
+    if args.checkpoint:  # the checkpoint's own network (the preset may have changed since it was trained)
+        model = model_from_checkpoint(load_checkpoint(args.checkpoint, "rgb2uv"), args.checkpoint, RGB2UVConfig,
+                                      RGB2UV, "RGB2UV", RECORD_DEFAULTS)
+        p = replace(p, net=model.config)
     task = RGB2UVTask(p.net, w, preset=args.preset)
-    model = task.build_model()
-    if args.checkpoint:
-        model.load_state_dict(load_checkpoint(args.checkpoint)["model"])
+    if not args.checkpoint:
+        model = task.build_model()
     train_set, _ = rgb2uv_datasets(p.net, p.augment, args.data, args.data, 0, task.mapper)
     batch = torch.utils.data.default_collate([train_set[i] for i in range(0, 100 * 16, 100)])
     encoder = [q for n, q in model.named_parameters() if n.startswith("encoder")]

@@ -29,6 +29,8 @@ def test_output_shapes(backbone, S, R):
     (dict(image_size=64, uv_resolution=2), "uv_resolution: expected"),
     (dict(image_size=64, uv_resolution=64, decoder_channels=(8, 8)), "decoder_channels: expected at least 5"),
     (dict(encoder_stages=3), "encoder_stages: expected 4 or 5"),
+    (dict(contact_encoder_grad=1.5), "contact_encoder_grad: expected a factor in"),
+    (dict(contact_encoder_grad=0.1, decoders="shared"), "contact_encoder_grad: needs decoders='separate'"),
     (dict(image_size=72, encoder_stages=4), "image_size: expected a multiple of 16"),
     (dict(image_size=64, uv_resolution=4, encoder_stages=4), "uv_resolution: expected image_size / 16"),
 ])
@@ -55,6 +57,28 @@ def test_encoder_cut_after_layer3():
     assert out.uv.shape == (2, 3, 32, 32) and out.contact_logits.shape == (2, 1, 32, 32)
     # the first decoder stage (4 -> 8 texels) takes layer2's stride-8 map as its skip
     assert cut.uv_branch.decoder.skips == [2, 1, 0]
+
+
+def test_contact_encoder_grad_scales_only_what_reaches_the_encoder():
+    """contact_encoder_grad = g: same outputs; the contact term's gradient on the encoder is g times plain
+    backpropagation's, on the contact decoder it is the whole gradient, and the other terms are untouched."""
+    x, hint = torch.rand(2, 3, 64, 64), torch.zeros(2, 3)
+    grads = {}
+    for g in (1.0, 0.25):
+        torch.manual_seed(0)
+        net = RGB2UV(RGB2UVConfig("resnet18", 64, 16, (8, 8, 8), contact_encoder_grad=g))
+        out = net(x, hint)
+        for name, term in (("contact", out.contact_logits.square().mean()), ("uv", out.uv.square().mean())):
+            net.zero_grad()
+            term.backward(retain_graph=True)
+            head = net.contact_branch.head[2].weight.grad
+            grads[g, name] = (out.uv.detach().clone(), net.encoder.net.conv1.weight.grad.clone(),
+                              None if head is None else head.clone())
+    assert torch.equal(grads[1.0, "uv"][0], grads[0.25, "uv"][0])
+    assert torch.allclose(grads[0.25, "contact"][1], 0.25 * grads[1.0, "contact"][1], rtol=1e-4, atol=1e-9)
+    assert torch.allclose(grads[0.25, "contact"][2], grads[1.0, "contact"][2], rtol=1e-5)
+    assert torch.allclose(grads[0.25, "uv"][1], grads[1.0, "uv"][1], rtol=1e-5)
+    assert float(grads[1.0, "contact"][1].abs().max()) > 0
 
 
 def test_bad_input_shape_is_named():

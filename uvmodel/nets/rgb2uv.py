@@ -54,6 +54,10 @@ class RGB2UVConfig:
         (bottleneck at stride 32), or 4, cut after layer3 (bottleneck at stride 16). On 64 px crops layer4
         sees a 2 x 2 map yet holds 8.4 M of ResNet18's 11.2 M parameters; without it a 25 MB float16 file
         has room for wider decoders.
+    contact_encoder_grad: the factor on the gradient that the contact decoder sends back into the shared
+        encoder (ours; 1 = plain backpropagation). The forward pass is unchanged, and the contact decoder
+        itself still gets its whole gradient: below 1 the contact term trains its own decoder at full rate
+        but cannot dominate the encoder that the coordinate map needs.
 
     Convention (why the decoder is told where it is): the output lives in UV space, where every texel is
     one fixed point of the hand surface, but convolutions are translation-equivariant and the skip
@@ -71,8 +75,14 @@ class RGB2UVConfig:
     texel_channels: int = 8
     decoders: str = "separate"
     encoder_stages: int = 5
+    contact_encoder_grad: float = 1.0
 
     def __post_init__(self) -> None:
+        if not 0 <= self.contact_encoder_grad <= 1:
+            raise ValueError(f"contact_encoder_grad: expected a factor in [0, 1], got {self.contact_encoder_grad!r}")
+        if self.contact_encoder_grad != 1 and self.decoders == "shared":
+            raise ValueError("contact_encoder_grad: needs decoders='separate' (the shared trunk has no contact "
+                             f"decoder of its own), got {self.contact_encoder_grad!r} with decoders='shared'")
         if self.decoders not in DECODER_MODES:
             raise ValueError(f"decoders: expected one of {DECODER_MODES}, got {self.decoders!r}")
         if self.backbone not in BACKBONES:
@@ -214,6 +224,11 @@ class _Branch(nn.Module):
         return self.head(_with_embedding(self.decoder(feats), self.texel_embedding))
 
 
+def _scale_grad(x: torch.Tensor, factor: float) -> torch.Tensor:
+    """x in the forward pass; the gradient through it times ``factor`` (x * f + x.detach() * (1 - f))."""
+    return x * factor + x.detach() * (1 - factor)
+
+
 def _with_embedding(x: torch.Tensor, embedding: torch.Tensor | None) -> torch.Tensor:
     return x if embedding is None else torch.cat([x, embedding.expand(x.shape[0], -1, -1, -1)], dim=1)
 
@@ -282,7 +297,9 @@ class RGB2UV(nn.Module):
         hint = torch.cat([object_uvd[:, :2], object_uvd[:, 2:] - 0.5], dim=1)  # depths of about 0.3-0.7 m
         root = self.root_head(torch.cat([pooled, hint], dim=1))[:, 0] * self.config.root_scale_m
         if self.config.decoders == "separate":
-            uv, contact, texture = self.uv_branch(feats), self.contact_branch(feats), self.texture_branch(feats)
+            g = self.config.contact_encoder_grad
+            contact_feats = feats if g == 1 else [_scale_grad(f, g) for f in feats]
+            uv, contact, texture = self.uv_branch(feats), self.contact_branch(contact_feats), self.texture_branch(feats)
         else:
             x = _with_embedding(self.decoder(feats), self.texel_embedding)
             uv, contact, texture = self.uv_head(x), self.contact_head(x), self.texture_head(x)

@@ -42,8 +42,12 @@ _RGB2UV = {
     # assets/models/README.md). Cut after layer3 (layer4 saw a 2 x 2 map of the 64 px crop and held 8.4 M
     # parameters), the encoder is 2.8 M and each decoder gets 4x the width at 8 and 16 texels, (128, 64, 16, 8, 8),
     # and a 4-channel texel embedding: 5.3 M parameters, 0.81 s per training step of the network against 0.69.
+    # The contact decoder's gradient reaches the shared encoder at 0.1: at 1, on the first bank run's best
+    # checkpoint, the contact term's gradient on the encoder was 3.1x L_P's (norms 0.184 / 0.060 on one batch,
+    # scripts/rgb2uv_grad_shares.py), so the encoder served the contact mask first; the contact decoder itself
+    # still learns at full rate.
     "cpu": Preset("cpu", RGB2UVConfig("resnet18", 64, 128, (128, 64, 16, 8, 8), texel_channels=4,
-                                      encoder_stages=4),
+                                      encoder_stages=4, contact_encoder_grad=0.1),
                   # 4 epochs of the bank's 21,420 training images (1,339 steps each at 1.14 steps/s on 2 cores,
                   # about 80 minutes), Adam 1e-3 divided by 10 for the last epoch
                   TrainConfig(epochs=4, batch_size=16, lr=1e-3, milestones=(3,), checkpoint_every=50),
