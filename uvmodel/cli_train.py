@@ -113,7 +113,8 @@ def train_rgb2uv(
 
 
 def _train_vae(kind: str, data: Path, maps: Optional[Path], val: Optional[Path], val_maps: Optional[Path], out: Path,
-               preset: str, epochs, batch_size, lr, device, seed, workers, noise, pene_region) -> None:
+               preset: str, epochs, batch_size, lr, device, seed, workers, noise, pene_region,
+               pose_noise: Optional[Path] = None) -> None:
     from uvmodel.checkpoint import CheckpointError
     from uvmodel.train.commands import run_train_vae
 
@@ -123,12 +124,15 @@ def _train_vae(kind: str, data: Path, maps: Optional[Path], val: Optional[Path],
     for name, path in (("--maps", maps), ("--val-maps", val_maps)):
         if path is not None and not path.is_file():
             fail(f"{name}: {str(path)!r} is not a file (`uvmodel predict --save-maps` writes one)")
+    if pose_noise is not None and not pose_noise.is_file():
+        fail(f"--pose-noise: {str(pose_noise)!r} is not a file (`uvmodel train pose-noise` writes one)")
     if pene_region not in ("contact", "all"):
         fail(f"--pene-region: expected contact or all, got {pene_region!r}")
     try:
         summary = run_train_vae(kind, data, maps, val, val_maps, out, preset, epochs=epochs, batch_size=batch_size,
                                 lr=lr, device=device, seed=seed, workers=workers, noise=noise,
-                                pene_region=pene_region, log=lambda m: err.print(m, highlight=False))
+                                pene_region=pene_region, log=lambda m: err.print(m, highlight=False),
+                                pose_noise=pose_noise)
     except (CheckpointError, ValueError) as exc:
         fail(str(exc))
     err.print(f"trained {summary.epochs_run} epochs ({summary.steps_run} steps, {summary.seconds:.0f} s); "
@@ -147,6 +151,8 @@ _VAE_OPTIONS = dict(
     lr=typer.Option(None, "--lr", min=0.0), device=typer.Option("cpu", "--device"),
     seed=typer.Option(0, "--seed"), workers=typer.Option(0, "--workers", min=0),
     noise=typer.Option(0.02, "--noise", min=0.0, help="Without --maps: per-vertex noise of the input map (normalised)."),
+    pose_noise=typer.Option(None, "--pose-noise", help="Without --maps: move the true hands first by this structured "
+                            "noise (a file of `uvmodel train pose-noise`, measured on RGB2UV's validation errors)."),
 )
 
 
@@ -158,11 +164,12 @@ def train_graspvae(
     epochs: Optional[int] = _VAE_OPTIONS["epochs"], batch_size: Optional[int] = _VAE_OPTIONS["batch_size"],
     lr: Optional[float] = _VAE_OPTIONS["lr"], device: str = _VAE_OPTIONS["device"], seed: int = _VAE_OPTIONS["seed"],
     workers: int = _VAE_OPTIONS["workers"], noise: float = _VAE_OPTIONS["noise"],
+    pose_noise: Optional[Path] = _VAE_OPTIONS["pose_noise"],
     pene_region: str = typer.Option("contact", "--pene-region", help="contact (inside test on the contact region) or all."),
 ) -> None:
     """Train GraspVAE (Hand+Object): L_P + L_grad + L_V + 0.001 L_KL + L_pene, conditioned on the object's points."""
     _train_vae("graspvae", data, maps, val, val_maps, out, preset, epochs, batch_size, lr, device, seed, workers,
-               noise, pene_region)
+               noise, pene_region, pose_noise)
 
 
 @train_app.command("handonly")
@@ -173,10 +180,39 @@ def train_handonly(
     epochs: Optional[int] = _VAE_OPTIONS["epochs"], batch_size: Optional[int] = _VAE_OPTIONS["batch_size"],
     lr: Optional[float] = _VAE_OPTIONS["lr"], device: str = _VAE_OPTIONS["device"], seed: int = _VAE_OPTIONS["seed"],
     workers: int = _VAE_OPTIONS["workers"], noise: float = _VAE_OPTIONS["noise"],
+    pose_noise: Optional[Path] = _VAE_OPTIONS["pose_noise"],
 ) -> None:
     """Train the Hand Only VAE: the same network without the object, trained without L_pene."""
     _train_vae("handonly", data, maps, val, val_maps, out, preset, epochs, batch_size, lr, device, seed, workers,
-               noise, "all")
+               noise, "all", pose_noise)
+
+
+@train_app.command("pose-noise")
+def train_pose_noise(
+    pred: Path = typer.Argument(..., help="RGB2UV's predictions of a validation folder (`uvmodel predict --out`)."),
+    data: Path = typer.Option(..., "--data", help="That validation folder (the truth and the hands' parameters)."),
+    out: Path = typer.Option(..., "--out", help="JSON file to write (read by --pose-noise)."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the draws of the articulation search."),
+) -> None:
+    """Measure the structured noise (hand translation, global rotation and scale, finger-joint rotations) that
+    moves the true hands as RGB2UV errs on a validation split: the VAEs' training inputs (--pose-noise)."""
+    from uvmodel.train.commands import run_pose_noise
+
+    if not pred.is_file():
+        fail(f"PRED: {str(pred)!r} is not a file")
+    if not (data / "index.json").is_file():
+        fail(f"--data: {str(data)!r} is not a dataset folder (no index.json)")
+    try:
+        record = run_pose_noise(pred, data, out, seed)
+    except ValueError as exc:
+        fail(str(exc))
+    n, r = record["noise"], record["report"]
+    err.print(f"pose noise: articulation {n['articulation_rad']:.4f} rad, global {n['global_rad']:.4f} rad, "
+              f"log-scale {n['log_scale']:.4f}, centroid {', '.join(f'{1000 * t:.1f}' for t in n['translation_m'])} mm "
+              f"(x, y, z); MPJPE / root-rel. / PA cm: prediction "
+              f"{r['prediction']['mpjpe_cm']:.2f} / {r['prediction']['rr_mpjpe_cm']:.2f} / {r['prediction']['pa_mpjpe_cm']:.2f}, "
+              f"noised truth {r['noised_truth']['mpjpe_cm']:.2f} / {r['noised_truth']['rr_mpjpe_cm']:.2f} / "
+              f"{r['noised_truth']['pa_mpjpe_cm']:.2f}; {out}", highlight=False)
 
 
 @train_app.command("manocnn")

@@ -6,16 +6,18 @@ import json
 import os
 import shlex
 import sys
+from dataclasses import asdict
 from pathlib import Path
 
 import torch
 
 from graspeval.files import sha256_file
 from uvmodel.data.real import VAL_SPLITS, open_real_reader
-from uvmodel.hand.layer import hand_layer_for
+from uvmodel.hand.layer import HandLayer, hand_layer_for
 from uvmodel.train.graspvae_task import VAEDataset, VAETask
 from uvmodel.train.loop import train
 from uvmodel.train.manocnn_task import MANOCNNTask
+from uvmodel.train.pose_noise import calibrate_pose_noise, load_pose_noise, pose_noise_record
 from uvmodel.train.presets import manocnn_preset, rgb2uv_preset, vae_preset
 from uvmodel.train.rgb2uv_task import RGB2UVTask
 from uvmodel.uv import DataConfig, HandObjectDataset, SynthReader
@@ -100,39 +102,52 @@ def run_train_rgb2uv(data: Path, val: Path | None, out: Path, preset: str, *, ep
 
 
 def vae_datasets(preset, data: Path, maps: Path | None, val: Path | None, val_maps: Path | None, noise: float,
-                 seed: int, mapper):
-    """(train, val) VAEDatasets; val None: the first 32 training samples (a smoke check)."""
+                 seed: int, mapper, pose_noise=None):
+    """(train, val) VAEDatasets; val None: the first 32 training samples (a smoke check). ``pose_noise`` moves
+    the true hands of every set that has no maps file."""
     kw = dict(image_size=preset.image_size, noise=noise, n_points=preset.net.object_points, seed=seed,
               with_contact=preset.net.with_contact)
-    train_set = VAEDataset(SynthReader(data), mapper, maps=load_maps(maps), **kw)
+    train_set = VAEDataset(SynthReader(data), mapper, maps=load_maps(maps),
+                           pose_noise=None if maps is not None else pose_noise, **kw)
     if val is None:
         return train_set, torch.utils.data.Subset(train_set, list(range(min(32, len(train_set)))))
-    return train_set, VAEDataset(SynthReader(val), mapper, maps=load_maps(val_maps), **kw)
+    return train_set, VAEDataset(SynthReader(val), mapper, maps=load_maps(val_maps),
+                                 pose_noise=None if val_maps is not None else pose_noise, **kw)
 
 
 def run_train_vae(kind: str, data: Path, maps: Path | None, val: Path | None, val_maps: Path | None, out: Path,
                   preset: str, *, epochs=None, batch_size=None, lr=None, device: str = "cpu", seed: int = 0,
                   workers: int = 0, noise: float = 0.02, pene_region: str = "contact", progress: bool = True,
-                  log=print, stop_after_steps: int | None = None):
-    """Train GraspVAE (``kind`` "graspvae") or Hand Only ("handonly") into ``out``; resumes from out/last.pt."""
+                  log=print, stop_after_steps: int | None = None, pose_noise: Path | None = None):
+    """Train GraspVAE (``kind`` "graspvae") or Hand Only ("handonly") into ``out``; resumes from out/last.pt.
+    ``pose_noise``: a file of ``uvmodel train pose-noise``; without maps the true hands are moved by it."""
     if kind not in ("graspvae", "handonly"):
         raise ValueError(f"kind: expected 'graspvae' or 'handonly', got {kind!r}")
     p = vae_preset(preset, kind == "graspvae", epochs=epochs, batch_size=batch_size, lr=lr, device=device,
                    seed=seed, workers=workers)
-    task = VAETask(p.net, p.image_size, pene_region=pene_region, preset=p.name,
-                   data={"maps": maps is not None, "noise": None if maps is not None else noise})
-    train_set, val_set = vae_datasets(p, data, maps, val, val_maps, noise, seed, task.mapper)
+    structured = None
+    if pose_noise is not None:
+        if maps is not None:
+            raise ValueError("--pose-noise: the training inputs are RGB2UV's maps (--maps); expected one of the two")
+        structured, _ = load_pose_noise(pose_noise)
+    inputs = {"maps": maps is not None, "noise": None if maps is not None else noise}
+    if structured is not None:  # recorded, so a resumed run must use the same
+        inputs["pose_noise"] = {**asdict(structured), "translation_m": list(structured.translation_m)}
+    task = VAETask(p.net, p.image_size, pene_region=pene_region, preset=p.name, data=inputs)
+    train_set, val_set = vae_datasets(p, data, maps, val, val_maps, noise, seed, task.mapper, structured)
     if val is None:
         log("no --val: validating on the first 32 training samples (not a held-out score)")
     if maps is None:
-        log(f"no --maps: the input maps are the ground truth plus noise ({noise} per vertex, normalised units)")
+        log(f"no --maps: the input maps are the ground truth plus noise ({noise} per vertex, normalised units)"
+            + ("" if structured is None else f", the hands first moved by {structured}"))
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     if int(os.environ.get("RANK", 0)) == 0:
         (out / "command.json").write_text(json.dumps({
             "command": "uvmodel " + " ".join(shlex.quote(a) for a in sys.argv[1:]), "kind": kind, "preset": p.name,
             "data": str(data), "maps": None if maps is None else str(maps), "val": None if val is None else str(val),
-            "val_maps": None if val_maps is None else str(val_maps), "noise": noise}, indent=1) + "\n")
+            "val_maps": None if val_maps is None else str(val_maps), "noise": noise,
+            "pose_noise": None if pose_noise is None else str(pose_noise)}, indent=1) + "\n")
     return train(task, train_set, val_set, p.train, out, progress=progress, log=log,
                  stop_after_steps=stop_after_steps)
 
@@ -168,3 +183,43 @@ def run_train_manocnn(data: Path, val: Path | None, out: Path, preset: str, *, h
             "backbone_weights": None if backbone_weights is None else str(backbone_weights)}, indent=1) + "\n")
     return train(task, train_set, val_set, p.train, out, progress=progress, log=log,
                  stop_after_steps=stop_after_steps)
+
+
+def run_pose_noise(pred: Path, data: Path, out: Path, seed: int = 0) -> dict:
+    """Measure the VAEs' structured training noise from RGB2UV's predictions ``pred`` (``uvmodel predict``) of the
+    validation folder ``data`` and write it to ``out`` (JSON, ``uvmodel.train.pose_noise``); returns the record.
+    Raises ValueError naming the file, key or sample on bad input."""
+    import numpy as np
+
+    pred = Path(pred)
+    try:
+        with np.load(pred, allow_pickle=False) as f:
+            missing = [k for k in ("sample_id", "hand_joints") if k not in f]
+            if missing:
+                raise ValueError(f"{pred}: {missing[0]}: expected a predictions file of `uvmodel predict`, found "
+                                 f"keys {sorted(f)}")
+            ids, joints = [str(s) for s in f["sample_id"]], np.asarray(f["hand_joints"], np.float64)
+    except (OSError, EOFError) as exc:
+        raise ValueError(f"{pred}: not a readable .npz file ({exc})") from None
+    if joints.ndim != 3 or joints.shape[1:] != (21, 3) or len(joints) != len(ids):
+        raise ValueError(f"{pred}: hand_joints: expected shape ({len(ids)}, 21, 3), got {joints.shape}")
+    reader = SynthReader(data)
+    where = {r["id"]: i for i, r in enumerate(reader.records)}
+    unknown = [s for s in ids if s not in where]
+    if unknown:
+        raise ValueError(f"{pred}: sample {unknown[0]!r} is not in {data} ({len(unknown)} of {len(ids)} unknown)")
+    gt, aa, betas, transl = [], [], [], []
+    for s in ids:
+        index = where[s]
+        gt.append(reader.read_joints(index))
+        a, b, t = reader.hand_params(index)
+        aa.append(a), betas.append(b), transl.append(t)
+    layer = HandLayer(reader.hand_model, dtype=torch.float64)
+    noise, report = calibrate_pose_noise(layer, joints, np.stack(gt), np.stack(aa), np.stack(betas),
+                                         np.stack(transl), seed=seed)
+    record = pose_noise_record(noise, report, {"predictions": str(pred), "predictions_sha256": sha256_file(pred),
+                                               "data": str(data), "split": "validation (the folder given)"})
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(record, indent=1) + "\n")
+    return record

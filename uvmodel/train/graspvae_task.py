@@ -15,7 +15,10 @@ from graspeval.metrics import mpjpe, mpvpe
 from uvmodel.data.sdf import load_or_compute_sdf, sdf_lookup, surface_samples
 from uvmodel.nets.graspvae import GraspVAE, GraspVAEConfig
 from uvmodel.train import losses
+from uvmodel.hand.layer import HandLayer
+from uvmodel.train.pose_noise import perturb_hands
 from uvmodel.uv.camera import uvd_to_xyz
+from uvmodel.uv.maps import coordinate_map
 from uvmodel.uv.dataset import DataConfig, HandObjectDataset, library_mesh
 from uvmodel.uv.mapper import UVMapper
 from uvmodel.uv.maps_file import resample_maps
@@ -51,7 +54,9 @@ class VAEDataset(torch.utils.data.Dataset):
 
     Input map P_hat: RGB2UV's own prediction (``maps``, from ``uvmodel predict --save-maps`` on the same
     folder; the paper's setting) or, without maps, the ground-truth map plus per-vertex Gaussian noise of
-    ``noise`` (normalised units) drawn from (seed, epoch, index). Each item (R = the maps' resolution):
+    ``noise`` (normalised units) drawn from (seed, epoch, index). With ``pose_noise`` (and no maps) the map is
+    that of the true hand moved by ``uvmodel.train.pose_noise.PoseNoise`` first (its parameters from the
+    reader's ``hand_params``; wrist depth and map from the moved hand), then the per-vertex noise. Each item (R = the maps' resolution):
     maps_in (4, R, R) P_hat and the atlas mask (5 with ``with_contact``: then the contact mask too, RGB2UV's
     predicted probability with maps, the true mask without); P (3, R, R) and M (1, R, R) targets; verts (V, 3) metres;
     K (3, 3); root_depth () true wrist depth, root_hat () the one P_hat is decoded with; object_points
@@ -60,12 +65,18 @@ class VAEDataset(torch.utils.data.Dataset):
     """
 
     def __init__(self, reader, mapper, image_size: int, maps: dict | None = None, noise: float = 0.02,
-                 n_points: int = 512, seed: int = 0, with_contact: bool = False) -> None:
+                 n_points: int = 512, seed: int = 0, with_contact: bool = False, pose_noise=None) -> None:
         self.base = HandObjectDataset(reader, DataConfig(image_size=image_size, uv_resolution=mapper.resolution,
                                                          augment=None, texture_target=False, seed=seed),
                                       mapper=mapper)
         self.mapper, self.image_size, self.noise, self.n_points, self.seed = mapper, image_size, noise, n_points, seed
-        self.with_contact = with_contact
+        self.with_contact, self.pose_noise, self.layer = with_contact, pose_noise, None
+        if pose_noise is not None:
+            if maps is not None:
+                raise ValueError("pose_noise: the inputs are RGB2UV's maps; expected no pose noise with maps")
+            if not hasattr(reader, "hand_params"):
+                raise ValueError(f"pose_noise: the reader {type(reader).__name__} gives no hand parameters")
+            self.layer = HandLayer(reader.hand_model).double()
         self.regressor = torch.as_tensor(np.array(load_topology(reader.hand_model).J_regressor[_WRIST]))
         self.epoch = 0
         self.maps, self.row, self.indices = maps, None, list(range(len(self.base)))
@@ -102,8 +113,11 @@ class VAEDataset(torch.utils.data.Dataset):
         else:
             rng = np.random.default_rng([self.seed, self.epoch, int(index), 3])
             jitter = torch.as_tensor(rng.normal(0.0, self.noise, size=(1, self.mapper.n_verts, 3)))
-            P_hat = P + self.mapper.mesh_to_map(jitter)[0].float()
             root_hat, region, contact_map = item["root_depth"], item["contact"], item["M_con"]
+            P_in = P
+            if self.pose_noise is not None:  # its own stream: the per-vertex draws stay those of no pose noise
+                P_in, root_hat = self._moved_map(index, item)
+            P_hat = P_in + self.mapper.mesh_to_map(jitter)[0].float()
         S = (self.image_size, self.image_size)
         with torch.no_grad():
             v_hat = uvd_to_xyz(self.mapper.map_to_mesh(P_hat[None].double()), item["K"][None].double(), S,
@@ -117,6 +131,18 @@ class VAEDataset(torch.utils.data.Dataset):
                 "root_depth": item["root_depth"], "root_hat": root_hat,
                 "object_points": (pts - wrist).float(), "object_pose": item["object_pose"], "region": region,
                 "contact": item["contact"]}
+
+
+    def _moved_map(self, index: int, item: dict) -> tuple[torch.Tensor, torch.Tensor]:
+        """(P (3, R, R), wrist depth ()) of the true hand moved by ``pose_noise``, in the item's crop camera
+        (the evaluation crop: no rotation of the camera, so the labels' frame is the item's)."""
+        params = self.base.reader.hand_params(self.indices[index])
+        rng = np.random.default_rng([self.seed, self.epoch, int(index), 4])
+        verts, joints = perturb_hands(self.layer, *(p[None] for p in params), self.pose_noise, rng)
+        root = joints[:, _WRIST, 2]
+        S = (self.image_size, self.image_size)
+        P = coordinate_map(self.mapper, verts, item["K"][None].double(), S, root, self.base.config.uvd)
+        return P[0].float(), root[0].float()
 
 
 class VAETask:

@@ -137,6 +137,22 @@ class SynthReader:
     def object_mesh(self, object_id: str) -> tuple[np.ndarray, np.ndarray] | None:
         return library_mesh(None if self._objects is None else str(self._objects), object_id)
 
+    def read_joints(self, index: int) -> np.ndarray:
+        """(21, 3) metres, camera frame: sample ``index``'s true joints (without reading its image)."""
+        with np.load(self.root / self.records[index]["labels"], allow_pickle=False) as lab:
+            return lab["hand_joints"]
+
+    def hand_params(self, index: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The hand's parameters of sample ``index``, as the labels store them (camera frame): axis_angle
+        (16, 3) radians, betas (S,), transl (3,) metres; the hand layer of ``hand_model`` gives the labels'
+        vertices back from them. Raises ValueError naming the file and key when one is missing."""
+        path = self.root / self.records[index]["labels"]
+        with np.load(path, allow_pickle=False) as lab:
+            missing = [k for k in ("hand_axis_angle", "hand_betas", "hand_transl") if k not in lab]
+            if missing:
+                raise ValueError(f"{path}: {missing[0]}: expected the hand's parameters, found keys {sorted(lab)}")
+            return lab["hand_axis_angle"], lab["hand_betas"], lab["hand_transl"]
+
 
 @functools.lru_cache(maxsize=64)
 def library_mesh(objects: str | None, object_id: str) -> tuple[np.ndarray, np.ndarray] | None:
