@@ -138,3 +138,30 @@ def test_pose_noise_command(tmp_path, demo):
     result = runner.invoke(app, ["train", "graspvae", "--data", DEMO, "--maps", str(tmp_path / "pred.npz"),
                                  "--pose-noise", str(out), "--out", str(tmp_path / "run"), "--preset", "tiny"])
     assert result.exit_code != 0 and "expected one of the two" in result.output
+
+
+def test_tiny_vae_training_with_pose_noise_records_it_and_scores_its_input(tmp_path):
+    """Hand Only on the demo folder with a pose-noise file: the run records the noise (a resume must use the
+    same), and validation scores the input map beside the decode."""
+    import csv
+
+    from uvmodel.checkpoint import CheckpointError, load_checkpoint
+    from uvmodel.train.commands import run_train_vae
+    from uvmodel.train.pose_noise import pose_noise_record
+
+    noise = PoseNoise(0.15, 0.1, 0.05, (0.005, 0.005, 0.01))
+    path = tmp_path / "noise.json"
+    path.write_text(json.dumps(pose_noise_record(noise, {}, {"test": True})))
+    run_train_vae("handonly", DEMO, None, None, None, tmp_path / "run", "tiny", progress=False, log=lambda m: None,
+                  noise=0.0, pose_noise=path)
+    rows = list(csv.DictReader(open(tmp_path / "run" / "history.csv")))
+    # the validation set here is training samples moved by the noise: their input is centimetres off
+    assert float(rows[-1]["val_input_mpjpe_rr_cm"]) > 0.5 and float(rows[-1]["val_input_pa_mpjpe_cm"]) > 0.3
+    assert "val_pa_mpjpe_cm" in rows[-1]
+    data = load_checkpoint(tmp_path / "run" / "best.pt", "handonly")["config"]["task"]["data"]
+    assert data["pose_noise"]["articulation_rad"] == 0.15 and data["noise"] == 0.0
+    other = tmp_path / "other.json"
+    other.write_text(json.dumps(pose_noise_record(noise.scaled(2.0), {}, {"test": True})))
+    with pytest.raises(CheckpointError, match="holds a run made with other options"):
+        run_train_vae("handonly", DEMO, None, None, None, tmp_path / "run", "tiny", progress=False,
+                      log=lambda m: None, noise=0.0, pose_noise=other)

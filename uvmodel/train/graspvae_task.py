@@ -227,10 +227,12 @@ class VAETask:
         return total, {k: float(v.detach()) for k, v in parts.items()}
 
     def validate(self, model, dataset) -> dict[str, float]:
-        """MPJPE (absolute, root-relative), MPVPE in cm and the mean penetration (L_pene, all vertices, mm)
-        of the decoded means (z = mu) with the wrist depth P_hat is decoded with."""
+        """MPJPE (absolute, root-relative, Procrustes-aligned), MPVPE in cm and the mean penetration (L_pene, all
+        vertices, mm) of the decoded means (z = mu) with the wrist depth P_hat is decoded with; ``input_*`` the
+        same MPJPEs of the input map P_hat itself (what the decode must improve on: a prior that denoises
+        has ``mpjpe_rr_cm`` < ``input_mpjpe_rr_cm``)."""
         device = next(model.parameters()).device
-        pv, gv, gj, pene = [], [], [], []
+        pv, iv, gv, gj, pene = [], [], [], [], []
         for batch in torch.utils.data.DataLoader(dataset, batch_size=16, shuffle=False):
             b = {k: v.to(device) if isinstance(v, torch.Tensor) else v for k, v in batch.items()}
             out = model(b["maps_in"], b["object_points"] if self.config.conditioned else None, sample=False)
@@ -238,11 +240,16 @@ class VAETask:
             values = self.object_sdf_values(V, b["object_pose"], list(b["object_id"]))
             pene.append(float(losses.penetration_loss(values)) * len(V))
             pv.append(V.double().cpu().numpy())
+            iv.append(self.decode_verts(b["maps_in"][:, :3].double(), b["K"].double(), b["root_hat"].double()).cpu().numpy())
             gv.append(batch["verts"].double().numpy())
             gj.append(batch["joints"].double().numpy())
-        pv, gv, gj = np.concatenate(pv), np.concatenate(gv), np.concatenate(gj)
-        pj = self.topology.joints_from_vertices(pv)
+        pv, iv, gv, gj = np.concatenate(pv), np.concatenate(iv), np.concatenate(gv), np.concatenate(gj)
+        pj, ij = self.topology.joints_from_vertices(pv), self.topology.joints_from_vertices(iv)
         rr = 100 * float(mpjpe(pj, gj, "root").mean())
         return {"mpjpe_cm": 100 * float(mpjpe(pj, gj, "none").mean()), "mpjpe_rr_cm": rr,
+                "pa_mpjpe_cm": 100 * float(mpjpe(pj, gj, "procrustes").mean()),
                 "mpvpe_cm": 100 * float(mpvpe(pv, gv, "none").mean()),
+                "input_mpjpe_cm": 100 * float(mpjpe(ij, gj, "none").mean()),
+                "input_mpjpe_rr_cm": 100 * float(mpjpe(ij, gj, "root").mean()),
+                "input_pa_mpjpe_cm": 100 * float(mpjpe(ij, gj, "procrustes").mean()),
                 "pene_mm": 1000 * sum(pene) / len(pv), "score": rr}
