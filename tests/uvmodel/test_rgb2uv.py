@@ -30,6 +30,12 @@ def test_output_shapes(backbone, S, R):
     (dict(image_size=64, uv_resolution=64, decoder_channels=(8, 8)), "decoder_channels: expected at least 5"),
     (dict(encoder_stages=3), "encoder_stages: expected 4 or 5"),
     (dict(contact_encoder_grad=1.5), "contact_encoder_grad: expected a factor in"),
+    (dict(image_size=64, uv_resolution=64, decoder_channels=(8,) * 5, coordinate_resolution=48),
+     "coordinate_resolution: expected a power of two from 4"),
+    (dict(image_size=64, uv_resolution=64, decoder_channels=(8,) * 5, coordinate_resolution=2),
+     "coordinate_resolution: expected a power of two"),
+    (dict(image_size=64, uv_resolution=64, decoder_channels=(8,) * 5, coordinate_resolution=16, decoders="shared"),
+     "coordinate_resolution: needs decoders='separate'"),
     (dict(contact_encoder_grad=0.1, decoders="shared"), "contact_encoder_grad: needs decoders='separate'"),
     (dict(image_size=72, encoder_stages=4), "image_size: expected a multiple of 16"),
     (dict(image_size=64, uv_resolution=4, encoder_stages=4), "uv_resolution: expected image_size / 16"),
@@ -57,6 +63,27 @@ def test_encoder_cut_after_layer3():
     assert out.uv.shape == (2, 3, 32, 32) and out.contact_logits.shape == (2, 1, 32, 32)
     # the first decoder stage (4 -> 8 texels) takes layer2's stride-8 map as its skip
     assert cut.uv_branch.decoder.skips == [2, 1, 0]
+
+
+def test_coordinate_map_at_a_lower_resolution_is_upsampled_to_R():
+    """coordinate_resolution = R / 4: the P decoder has two stages fewer and a texel embedding of its own side,
+    its output is the bilinear upsampling of a (R / 4)-map to R (so constant over nothing finer), and the
+    contact and texture maps keep R."""
+    torch.manual_seed(0)
+    net = RGB2UV(RGB2UVConfig("resnet18", 64, 32, (16, 16, 8, 8), encoder_stages=4, texel_channels=2,
+                              coordinate_resolution=8))
+    assert net.config.coordinate_stages == 1 and len(net.uv_branch.decoder.blocks) == 1
+    assert len(net.contact_branch.decoder.blocks) == 3
+    assert net.uv_branch.texel_embedding.shape[-1] == 8 and net.contact_branch.texel_embedding.shape[-1] == 32
+    x, hint = torch.rand(2, 3, 64, 64), torch.zeros(2, 3)
+    out = net(x, hint)
+    assert out.uv.shape == (2, 3, 32, 32) and out.contact_logits.shape == (2, 1, 32, 32)
+    feats = net.encoder((x - net.mean) / net.std)
+    b = net.uv_branch
+    low = b.head(torch.cat([b.decoder(feats), b.texel_embedding.expand(2, -1, -1, -1)], dim=1))
+    assert low.shape[-1] == 8
+    assert torch.allclose(out.uv, torch.nn.functional.interpolate(low, scale_factor=4, mode="bilinear",
+                                                                  align_corners=False), atol=1e-6)
 
 
 def test_contact_encoder_grad_scales_only_what_reaches_the_encoder():

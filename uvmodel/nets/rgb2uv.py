@@ -54,6 +54,10 @@ class RGB2UVConfig:
         (bottleneck at stride 32), or 4, cut after layer3 (bottleneck at stride 16). On 64 px crops layer4
         sees a 2 x 2 map yet holds 8.4 M of ResNet18's 11.2 M parameters; without it a 25 MB float16 file
         has room for wider decoders.
+    coordinate_resolution: the side at which the P decoder stops (ours; None = R, the paper's single
+        resolution); its 3-channel output is then upsampled bilinearly to R x R, so every map keeps R. The
+        contact mask needs R = 128 (the read-back ceiling); the coordinate map is a smooth field whose round
+        trip costs about a millimetre at 32, and its decoder then has two stages fewer to learn.
     contact_encoder_grad: the factor on the gradient that the contact decoder sends back into the shared
         encoder (ours; 1 = plain backpropagation). The forward pass is unchanged, and the contact decoder
         itself still gets its whole gradient: below 1 the contact term trains its own decoder at full rate
@@ -76,6 +80,7 @@ class RGB2UVConfig:
     decoders: str = "separate"
     encoder_stages: int = 5
     contact_encoder_grad: float = 1.0
+    coordinate_resolution: int | None = None
 
     def __post_init__(self) -> None:
         if not 0 <= self.contact_encoder_grad <= 1:
@@ -98,6 +103,14 @@ class RGB2UVConfig:
         if ratio < 2 or ratio != 2 ** round(math.log2(ratio)):
             raise ValueError(f"uv_resolution: expected image_size / {stride} times a power of two >= 2 "
                              f"(image_size {self.image_size}), got {self.uv_resolution}")
+        if self.coordinate_resolution is not None:
+            c, low = self.coordinate_resolution, 2 * self.image_size // stride
+            if not (low <= c <= self.uv_resolution) or self.uv_resolution % c or c != 2 ** round(math.log2(c)):
+                raise ValueError(f"coordinate_resolution: expected a power of two from {low} (twice the bottleneck's "
+                                 f"side) to uv_resolution {self.uv_resolution}, got {c}")
+            if self.decoders == "shared" and c != self.uv_resolution:
+                raise ValueError("coordinate_resolution: needs decoders='separate' (the shared trunk has one "
+                                 f"resolution), got {c} with decoders='shared'")
         if len(self.decoder_channels) < self.n_stages:
             raise ValueError(f"decoder_channels: expected at least {self.n_stages} entries, "
                              f"got {len(self.decoder_channels)}")
@@ -106,6 +119,12 @@ class RGB2UVConfig:
     def bottleneck_stride(self) -> int:
         """Stride of the encoder's last kept stage: 32 (whole ResNet) or 16 (cut after layer3)."""
         return 2 ** self.encoder_stages
+
+    @property
+    def coordinate_stages(self) -> int:
+        """Stages of the P decoder: ``n_stages`` less one per halving of ``coordinate_resolution`` below R."""
+        c = self.coordinate_resolution or self.uv_resolution
+        return self.n_stages - round(math.log2(self.uv_resolution / c))
 
     @property
     def n_stages(self) -> int:
@@ -213,15 +232,22 @@ class _Branch(nn.Module):
     """One of the paper's three decoders: a U-Net decoder over the encoder's stages, a learned texel embedding
     and an output head of ``c_out`` channels."""
 
-    def __init__(self, config: RGB2UVConfig, enc_channels: tuple[int, ...], c_out: int) -> None:
+    def __init__(self, config: RGB2UVConfig, enc_channels: tuple[int, ...], c_out: int,
+                 stages: int | None = None) -> None:
         super().__init__()
-        self.decoder = _Decoder(enc_channels, config.decoder_channels, config.n_stages, config.image_size)
-        R, e = config.uv_resolution, config.texel_channels
+        stages = config.n_stages if stages is None else stages
+        self.decoder = _Decoder(enc_channels, config.decoder_channels, stages, config.image_size)
+        e = config.texel_channels
+        R = config.uv_resolution >> (config.n_stages - stages)  # this decoder's own output side
         self.texel_embedding = nn.Parameter(torch.zeros(1, e, R, R)) if e else None
         self.head = _head(self.decoder.out_channels + e, c_out)
+        self.upsample = config.uv_resolution // R  # to the maps' R (1: none)
 
     def forward(self, feats: list[torch.Tensor]) -> torch.Tensor:
-        return self.head(_with_embedding(self.decoder(feats), self.texel_embedding))
+        x = self.head(_with_embedding(self.decoder(feats), self.texel_embedding))
+        if self.upsample > 1:
+            x = nnf.interpolate(x, scale_factor=self.upsample, mode="bilinear", align_corners=False)
+        return x
 
 
 def _scale_grad(x: torch.Tensor, factor: float) -> torch.Tensor:
@@ -266,7 +292,8 @@ class RGB2UV(nn.Module):
         self.encoder = _Encoder(config.backbone, config.encoder_stages)
         enc = self.encoder.channels
         if config.decoders == "separate":
-            self.uv_branch, self.contact_branch, self.texture_branch = (_Branch(config, enc, c) for c in (3, 1, 3))
+            self.uv_branch = _Branch(config, enc, 3, config.coordinate_stages)
+            self.contact_branch, self.texture_branch = _Branch(config, enc, 1), _Branch(config, enc, 3)
         else:
             self.decoder = _Decoder(enc, config.decoder_channels, config.n_stages, config.image_size)
             R, e = config.uv_resolution, config.texel_channels

@@ -46,11 +46,15 @@ _RGB2UV = {
     # checkpoint, the contact term's gradient on the encoder was 3.1x L_P's (norms 0.184 / 0.060 on one batch,
     # scripts/rgb2uv_grad_shares.py), so the encoder served the contact mask first; the contact decoder itself
     # still learns at full rate.
+    # The coordinate map is decoded at 32 and upsampled to 128 (coordinate_resolution): with the P decoder also
+    # going to 128, validation root-relative MPJPE was 4.26 / 4.02 cm after epochs 1 / 2 (the first bank run,
+    # whole ResNet and narrow decoders: 4.81 / 4.42), where the shared-trunk file at R = 32 had reached 3.2 cm in
+    # fewer steps; the contact mask keeps 128.
     "cpu": Preset("cpu", RGB2UVConfig("resnet18", 64, 128, (128, 64, 16, 8, 8), texel_channels=4,
-                                      encoder_stages=4, contact_encoder_grad=0.1),
-                  # 4 epochs of the bank's 21,420 training images (1,339 steps each at 1.14 steps/s on 2 cores,
-                  # about 80 minutes), Adam 1e-3 divided by 10 for the last epoch
-                  TrainConfig(epochs=4, batch_size=16, lr=1e-3, milestones=(3,), checkpoint_every=50),
+                                      encoder_stages=4, contact_encoder_grad=0.1, coordinate_resolution=32),
+                  # 3 epochs of the bank's 21,420 training images (1,339 steps each at about 1.1 steps/s on 2
+                  # cores, about 65 minutes), Adam 1e-3 divided by 10 for the last epoch (the first bank run had 4)
+                  TrainConfig(epochs=3, batch_size=16, lr=1e-3, milestones=(2,), checkpoint_every=50),
                   AugmentConfig(scale=(0.9, 1.1), rotation_rad=0.3, shift=0.05),
                   # L_texture (about 3: 1 - SSIM is about 0.3 times 10) at the paper's weight 10 was 97 % of
                   # the loss, at weight 1 still 88 %, and the map did not learn (val MPJPE 7-9 cm root-relative
