@@ -125,6 +125,10 @@ def test_backbone_weights_from_a_local_file(tmp_path):
     unused = load_backbone_weights(net, path)
     assert unused == ["fc.bias", "fc.weight"]
     assert torch.equal(net.encoder.net.layer4[1].conv2.weight, resnet.layer4[1].conv2.weight)
+    cut = RGB2UV(RGB2UVConfig("resnet18", 64, 16, (8, 8), encoder_stages=4))
+    unused = load_backbone_weights(cut, path)
+    assert unused[:2] == ["fc.bias", "fc.weight"] and all(k.startswith("layer4.") for k in unused[2:]) and unused[2:]
+    assert torch.equal(cut.encoder.net.layer3[1].conv2.weight, resnet.layer3[1].conv2.weight)
     torch.save(torchvision.models.resnet34(weights=None).state_dict(), tmp_path / "r34.pth")
     with pytest.raises(ValueError, match="not a resnet18 state dict"):
         load_backbone_weights(net, tmp_path / "r34.pth")

@@ -336,14 +336,16 @@ class RGB2UV(nn.Module):
 def load_backbone_weights(model: RGB2UV, path) -> list[str]:
     """Load a torchvision ResNet state dict (a local file, read with ``weights_only=True``) into the encoder.
 
-    Returns the keys of the file that were not used (the classifier ``fc.*``). Raises ValueError when the
+    Returns the keys of the file that were not used (the classifier ``fc.*``, and ``layer4.*`` for an encoder
+    cut after layer3). Raises ValueError when the
     file is not a state dict of the configured backbone.
     """
     state = load_weights_only(path)
     if not isinstance(state, dict) or not all(isinstance(v, torch.Tensor) for v in state.values()):
         raise ValueError(f"{path}: expected a torchvision ResNet state dict (name -> tensor)")
-    unused = sorted(k for k in state if k.startswith("fc."))
-    state = {k: v for k, v in state.items() if not k.startswith("fc.")}
+    dropped = ("fc.",) if hasattr(model.encoder.net, "layer4") else ("fc.", "layer4.")  # encoder_stages=4: no layer4
+    unused = sorted(k for k in state if k.startswith(dropped))
+    state = {k: v for k, v in state.items() if not k.startswith(dropped)}
     try:
         missing, unexpected = model.encoder.net.load_state_dict(state, strict=False)
     except RuntimeError as exc:  # a tensor of another shape: another backbone
