@@ -207,12 +207,14 @@ def train_pose_noise(
     except ValueError as exc:
         fail(str(exc))
     n, r = record["noise"], record["report"]
+
+    def errors(e: dict) -> str:
+        return " / ".join(f"{e[k]:.2f}" for k in ("mpjpe_cm", "rr_mpjpe_cm", "pa_mpjpe_cm"))
+
     err.print(f"pose noise: articulation {n['articulation_rad']:.4f} rad, global {n['global_rad']:.4f} rad, "
               f"log-scale {n['log_scale']:.4f}, centroid {', '.join(f'{1000 * t:.1f}' for t in n['translation_m'])} mm "
-              f"(x, y, z); MPJPE / root-rel. / PA cm: prediction "
-              f"{r['prediction']['mpjpe_cm']:.2f} / {r['prediction']['rr_mpjpe_cm']:.2f} / {r['prediction']['pa_mpjpe_cm']:.2f}, "
-              f"noised truth {r['noised_truth']['mpjpe_cm']:.2f} / {r['noised_truth']['rr_mpjpe_cm']:.2f} / "
-              f"{r['noised_truth']['pa_mpjpe_cm']:.2f}; {out}", highlight=False)
+              f"(x, y, z); MPJPE / root-rel. / PA cm: prediction {errors(r['prediction'])}, noised truth "
+              f"{errors(r['noised_truth'])}; {out}", highlight=False)
 
 
 @train_app.command("manocnn")

@@ -161,7 +161,7 @@ def test_tiny_vae_training_with_pose_noise_records_it_and_scores_its_input(tmp_p
     data = load_checkpoint(tmp_path / "run" / "best.pt", "handonly")["config"]["task"]["data"]
     assert data["pose_noise"]["articulation_rad"] == 0.15 and data["noise"] == 0.0
     other = tmp_path / "other.json"
-    other.write_text(json.dumps(pose_noise_record(noise.scaled(2.0), {}, {"test": True})))
+    other.write_text(json.dumps(pose_noise_record(PoseNoise(0.3, 0.2, 0.1, (0.01, 0.01, 0.02)), {}, {"test": True})))
     with pytest.raises(CheckpointError, match="holds a run made with other options"):
         run_train_vae("handonly", DEMO, None, None, None, tmp_path / "run", "tiny", progress=False,
                       log=lambda m: None, noise=0.0, pose_noise=other)

@@ -6,7 +6,6 @@ import json
 import os
 import shlex
 import sys
-from dataclasses import asdict
 from pathlib import Path
 
 import torch
@@ -132,7 +131,7 @@ def run_train_vae(kind: str, data: Path, maps: Path | None, val: Path | None, va
         structured, _ = load_pose_noise(pose_noise)
     inputs = {"maps": maps is not None, "noise": None if maps is not None else noise}
     if structured is not None:  # recorded, so a resumed run must use the same
-        inputs["pose_noise"] = {**asdict(structured), "translation_m": list(structured.translation_m)}
+        inputs["pose_noise"] = structured.as_dict()
     task = VAETask(p.net, p.image_size, pene_region=pene_region, preset=p.name, data=inputs)
     train_set, val_set = vae_datasets(p, data, maps, val, val_maps, noise, seed, task.mapper, structured)
     if val is None:

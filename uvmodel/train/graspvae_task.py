@@ -13,13 +13,13 @@ import torch
 from graspeval.assets.hands import load_topology
 from graspeval.metrics import mpjpe, mpvpe
 from uvmodel.data.sdf import load_or_compute_sdf, sdf_lookup, surface_samples
+from uvmodel.hand.layer import HandLayer
 from uvmodel.nets.graspvae import GraspVAE, GraspVAEConfig
 from uvmodel.train import losses
-from uvmodel.hand.layer import HandLayer
 from uvmodel.train.pose_noise import perturb_hands
 from uvmodel.uv.camera import uvd_to_xyz
-from uvmodel.uv.maps import coordinate_map
 from uvmodel.uv.dataset import DataConfig, HandObjectDataset, library_mesh
+from uvmodel.uv.maps import coordinate_map
 from uvmodel.uv.mapper import UVMapper
 from uvmodel.uv.maps_file import resample_maps
 
@@ -56,7 +56,8 @@ class VAEDataset(torch.utils.data.Dataset):
     folder; the paper's setting) or, without maps, the ground-truth map plus per-vertex Gaussian noise of
     ``noise`` (normalised units) drawn from (seed, epoch, index). With ``pose_noise`` (and no maps) the map is
     that of the true hand moved by ``uvmodel.train.pose_noise.PoseNoise`` first (its parameters from the
-    reader's ``hand_params``; wrist depth and map from the moved hand), then the per-vertex noise. Each item (R = the maps' resolution):
+    reader's ``hand_params``; wrist depth and map from the moved hand), then the per-vertex noise. Each item
+    (R = the maps' resolution):
     maps_in (4, R, R) P_hat and the atlas mask (5 with ``with_contact``: then the contact mask too, RGB2UV's
     predicted probability with maps, the true mask without); P (3, R, R) and M (1, R, R) targets; verts (V, 3) metres;
     K (3, 3); root_depth () true wrist depth, root_hat () the one P_hat is decoded with; object_points
@@ -131,7 +132,6 @@ class VAEDataset(torch.utils.data.Dataset):
                 "root_depth": item["root_depth"], "root_hat": root_hat,
                 "object_points": (pts - wrist).float(), "object_pose": item["object_pose"], "region": region,
                 "contact": item["contact"]}
-
 
     def _moved_map(self, index: int, item: dict) -> tuple[torch.Tensor, torch.Tensor]:
         """(P (3, R, R), wrist depth ()) of the true hand moved by ``pose_noise``, in the item's crop camera
@@ -240,7 +240,8 @@ class VAETask:
             values = self.object_sdf_values(V, b["object_pose"], list(b["object_id"]))
             pene.append(float(losses.penetration_loss(values)) * len(V))
             pv.append(V.double().cpu().numpy())
-            iv.append(self.decode_verts(b["maps_in"][:, :3].double(), b["K"].double(), b["root_hat"].double()).cpu().numpy())
+            V_in = self.decode_verts(b["maps_in"][:, :3].double(), b["K"].double(), b["root_hat"].double())
+            iv.append(V_in.cpu().numpy())
             gv.append(batch["verts"].double().numpy())
             gj.append(batch["joints"].double().numpy())
         pv, iv, gv, gj = np.concatenate(pv), np.concatenate(iv), np.concatenate(gv), np.concatenate(gj)

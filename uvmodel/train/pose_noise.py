@@ -45,12 +45,12 @@ import numpy as np
 import torch
 
 from graspeval.geometry.alignment import procrustes_transform
+from graspeval.metrics import mpjpe
 from uvmodel.hand.lbs import batch_rodrigues
 
 __all__ = ["POSE_NOISE_SCHEMA", "PoseNoise", "calibrate_pose_noise", "load_pose_noise", "perturb_hands"]
 
 POSE_NOISE_SCHEMA = "uvmodel.pose_noise/1"
-_WRIST = 0
 
 
 @dataclass(frozen=True)
@@ -67,10 +67,9 @@ class PoseNoise:
         if len(self.translation_m) != 3 or not all(math.isfinite(v) and v >= 0 for v in values):
             raise ValueError(f"PoseNoise: expected finite standard deviations >= 0 and 3 translation axes, got {self}")
 
-    def scaled(self, factor: float) -> "PoseNoise":
-        """Every standard deviation times ``factor``."""
-        return PoseNoise(self.articulation_rad * factor, self.global_rad * factor, self.log_scale * factor,
-                         tuple(t * factor for t in self.translation_m))
+    def as_dict(self) -> dict:
+        """The JSON form (what ``load_pose_noise`` reads back and a run's config records)."""
+        return {**asdict(self), "translation_m": list(self.translation_m)}
 
 
 def load_pose_noise(path: str | Path) -> tuple[PoseNoise, dict]:
@@ -136,20 +135,10 @@ def perturb_hands(layer, axis_angle, betas, transl, noise: PoseNoise,
     return _apply(layer, axis_angle, betas, transl, noise, _draws(len(axis_angle), rng))
 
 
-def _rr(joints: np.ndarray) -> np.ndarray:
-    return joints - joints[:, _WRIST:_WRIST + 1]
-
-
 def _errors_cm(pred_joints: np.ndarray, gt_joints: np.ndarray) -> dict[str, float]:
-    """Mean MPJPE, root-relative and PA-MPJPE in cm (graspeval's definitions: wrist-relative; similarity)."""
-    from graspeval.geometry.alignment import align_procrustes
-
-    def mean_cm(a, b):
-        return float(100 * np.linalg.norm(a - b, axis=-1).mean())
-
-    return {"mpjpe_cm": mean_cm(pred_joints, gt_joints),
-            "rr_mpjpe_cm": mean_cm(_rr(pred_joints), _rr(gt_joints)),
-            "pa_mpjpe_cm": mean_cm(align_procrustes(pred_joints, gt_joints), gt_joints)}
+    """Mean MPJPE, root-relative and PA-MPJPE in cm (graspeval's metric)."""
+    return {key: 100 * float(mpjpe(pred_joints, gt_joints, alignment).mean())
+            for key, alignment in (("mpjpe_cm", "none"), ("rr_mpjpe_cm", "root"), ("pa_mpjpe_cm", "procrustes"))}
 
 
 def calibrate_pose_noise(layer, pred_joints: np.ndarray, gt_joints: np.ndarray, axis_angle: np.ndarray,
@@ -175,10 +164,10 @@ def calibrate_pose_noise(layer, pred_joints: np.ndarray, gt_joints: np.ndarray, 
         raise ValueError(f"pred_joints: expected at least 2 samples, got {len(pred)}")
     centre_error = pred.mean(axis=1) - gt.mean(axis=1)
     trans = np.sqrt(np.pi / 2) * np.mean(np.abs(centre_error), axis=0)
-    scale, rot, _ = procrustes_transform(_rr(pred), _rr(gt))
+    scale, rot, _ = procrustes_transform(pred, gt)  # it centres both sets itself
     angle = np.arccos(np.clip((np.trace(rot, axis1=1, axis2=2) - 1) / 2, -1.0, 1.0))
-    glob0 = float(np.median(angle) / 1.5382)
-    log_scale0 = float(np.median(np.abs(np.log(scale))) / 0.6745)
+    angle_median, log_scale_median = float(np.median(angle)), float(np.median(np.abs(np.log(scale))))
+    glob0, log_scale0 = angle_median / 1.5382, log_scale_median / 0.6745
     target = _errors_cm(pred, gt)
     draws = _draws(len(pred), np.random.default_rng(seed))
 
@@ -204,13 +193,12 @@ def calibrate_pose_noise(layer, pred_joints: np.ndarray, gt_joints: np.ndarray, 
     report = {"prediction": target, "noised_truth": _errors_cm(noised.detach().cpu().numpy().astype(np.float64), gt),
               "samples": int(len(pred)), "seed": int(seed),
               "statistics": {"centroid_mean_abs_error_m": [float(t) for t in np.mean(np.abs(centre_error), axis=0)],
-                             "procrustes_angle_median_rad": float(np.median(angle)),
-                             "procrustes_log_scale_median_abs": float(np.median(np.abs(np.log(scale)))),
+                             "procrustes_angle_median_rad": angle_median,
+                             "procrustes_log_scale_median_abs": log_scale_median,
                              "rotation_scale_factor": float(k)}}
     return noise, report
 
 
 def pose_noise_record(noise: PoseNoise, report: dict, source: dict) -> dict:
     """The JSON record of a calibration (``load_pose_noise`` reads it back)."""
-    return {"schema": POSE_NOISE_SCHEMA, "noise": {**asdict(noise), "translation_m": list(noise.translation_m)},
-            "report": report, "source": source}
+    return {"schema": POSE_NOISE_SCHEMA, "noise": noise.as_dict(), "report": report, "source": source}
