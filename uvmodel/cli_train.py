@@ -114,7 +114,7 @@ def train_rgb2uv(
 
 def _train_vae(kind: str, data: Path, maps: Optional[Path], val: Optional[Path], val_maps: Optional[Path], out: Path,
                preset: str, epochs, batch_size, lr, device, seed, workers, noise, pene_region,
-               pose_noise: Optional[Path] = None) -> None:
+               pose_noise: Optional[Path] = None, kl_weight: Optional[float] = None) -> None:
     from uvmodel.checkpoint import CheckpointError
     from uvmodel.train.commands import run_train_vae
 
@@ -132,7 +132,7 @@ def _train_vae(kind: str, data: Path, maps: Optional[Path], val: Optional[Path],
         summary = run_train_vae(kind, data, maps, val, val_maps, out, preset, epochs=epochs, batch_size=batch_size,
                                 lr=lr, device=device, seed=seed, workers=workers, noise=noise,
                                 pene_region=pene_region, log=lambda m: err.print(m, highlight=False),
-                                pose_noise=pose_noise)
+                                pose_noise=pose_noise, kl_weight=kl_weight)
     except (CheckpointError, ValueError) as exc:
         fail(str(exc))
     err.print(f"trained {summary.epochs_run} epochs ({summary.steps_run} steps, {summary.seconds:.0f} s); "
@@ -153,6 +153,8 @@ _VAE_OPTIONS = dict(
     noise=typer.Option(0.02, "--noise", min=0.0, help="Without --maps: per-vertex noise of the input map (normalised)."),
     pose_noise=typer.Option(None, "--pose-noise", help="Without --maps: move the true hands first by this structured "
                             "noise (a file of `uvmodel train pose-noise`, measured on RGB2UV's validation errors)."),
+    kl_weight=typer.Option(None, "--kl-weight", min=0.0, help="Weight of L_KL (default: the paper's 0.001); "
+                           "recorded in the run's config."),
 )
 
 
@@ -165,11 +167,12 @@ def train_graspvae(
     lr: Optional[float] = _VAE_OPTIONS["lr"], device: str = _VAE_OPTIONS["device"], seed: int = _VAE_OPTIONS["seed"],
     workers: int = _VAE_OPTIONS["workers"], noise: float = _VAE_OPTIONS["noise"],
     pose_noise: Optional[Path] = _VAE_OPTIONS["pose_noise"],
+    kl_weight: Optional[float] = _VAE_OPTIONS["kl_weight"],
     pene_region: str = typer.Option("contact", "--pene-region", help="contact (inside test on the contact region) or all."),
 ) -> None:
     """Train GraspVAE (Hand+Object): L_P + L_grad + L_V + 0.001 L_KL + L_pene, conditioned on the object's points."""
     _train_vae("graspvae", data, maps, val, val_maps, out, preset, epochs, batch_size, lr, device, seed, workers,
-               noise, pene_region, pose_noise)
+               noise, pene_region, pose_noise, kl_weight)
 
 
 @train_app.command("handonly")
@@ -181,10 +184,11 @@ def train_handonly(
     lr: Optional[float] = _VAE_OPTIONS["lr"], device: str = _VAE_OPTIONS["device"], seed: int = _VAE_OPTIONS["seed"],
     workers: int = _VAE_OPTIONS["workers"], noise: float = _VAE_OPTIONS["noise"],
     pose_noise: Optional[Path] = _VAE_OPTIONS["pose_noise"],
+    kl_weight: Optional[float] = _VAE_OPTIONS["kl_weight"],
 ) -> None:
     """Train the Hand Only VAE: the same network without the object, trained without L_pene."""
     _train_vae("handonly", data, maps, val, val_maps, out, preset, epochs, batch_size, lr, device, seed, workers,
-               noise, "all", pose_noise)
+               noise, "all", pose_noise, kl_weight)
 
 
 @train_app.command("pose-noise")

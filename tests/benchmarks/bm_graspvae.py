@@ -58,7 +58,7 @@ def test_bm_graspvae_contact_region():
     with torch.no_grad():
         cond = model.condition(batch["object_points"])
         mu, _ = model.encode(batch["maps_in"], cond)
-        V0 = task.decode_verts(model.decode(mu, cond), batch["K"], batch["root_hat"])
+        V0 = task.decode_verts(model.decode(mu, cond, model.offset(batch["maps_in"])), batch["K"], batch["root_hat"])
         whole0 = task.object_sdf_values(V0, batch["object_pose"], ids)
     regions = {"true contact vertices (labels)": batch["contact"].bool(),
                "predicted contact mask (committed RGB2UV)": batch["region"].bool(),
@@ -74,7 +74,7 @@ def test_bm_graspvae_contact_region():
     def step(region):
         def run():
             zz = z.clone().requires_grad_(True)
-            V = task.decode_verts(model.decode(zz, cond), batch["K"], batch["root_hat"])
+            V = task.decode_verts(model.decode(zz, cond, model.offset(batch["maps_in"])), batch["K"], batch["root_hat"])
             pene = losses.penetration_loss(task.object_sdf_values(V, batch["object_pose"], ids, region), region)
             (0.5 * zz.pow(2).sum(dim=1).mean() + pene).backward()
         return run

@@ -111,3 +111,68 @@ def test_region_lookup_equals_the_masked_whole_hand_lookup_and_its_gradient():
     assert (whole < 0).any() and la.item() > 0  # some vertices are inside: the comparison can fail
     assert lb.item() == pytest.approx(la.item(), abs=1e-15)
     assert torch.allclose(a.grad, b.grad, atol=1e-15)
+
+
+def test_residual_centroid_is_translation_equivariant_and_needs_its_offset():
+    """residual "centroid": moving P_hat by a constant inside the atlas mask moves the decoded map by that constant
+    (the latent does not change); without the option the same shift changes the latent."""
+    torch.manual_seed(0)
+    R = 16
+    M = (torch.rand(1, 1, R, R) > 0.4).float().expand(2, 1, R, R)
+    P = torch.rand(2, 3, R, R) * M
+    shift = torch.tensor([0.2, -0.1, 0.05]).view(1, 3, 1, 1)
+    for centre in (True, False):
+        net = GraspVAE(GraspVAEConfig(uv_resolution=R, latent=8, conditioned=False, decoder_channels=(8, 8, 8, 8),
+                                      residual="centroid" if centre else "none")).eval()
+        a = net(torch.cat([P, M], 1), sample=False)
+        b = net(torch.cat([(P + shift) * M, M], 1), sample=False)
+        if centre:
+            assert torch.allclose(a.mu, b.mu, atol=1e-5)
+            assert torch.allclose(b.uv - a.uv, shift.expand_as(a.uv), atol=1e-5)
+            c = net.offset(torch.cat([P, M], 1))
+            assert torch.allclose(c[:, :, 0, 0], (P * M).sum((2, 3)) / M.sum((2, 3)))
+            with pytest.raises(ValueError, match="offset: residual 'centroid'"):
+                net.decode(a.mu, None)
+        else:
+            assert net.offset(torch.cat([P, M], 1)) is None
+            assert not torch.allclose(a.mu, b.mu, atol=1e-3)
+
+
+def test_residual_map_starts_as_the_identity_and_learns_a_correction():
+    """residual "map": the untrained network returns P_hat exactly; 20 optimiser steps move it towards a target
+    (0.1 away: the error falls by at least 40 %)."""
+    torch.manual_seed(0)
+    R = 16
+    net = GraspVAE(GraspVAEConfig(uv_resolution=R, latent=8, conditioned=False, decoder_channels=(8, 8, 8, 8),
+                                  residual="map"))
+    maps = torch.cat([torch.rand(2, 3, R, R), torch.ones(2, 1, R, R)], 1)
+    out = net(maps)
+    assert torch.equal(out.uv, maps[:, :3])
+    target = maps[:, :3] + 0.1
+    opt = torch.optim.Adam(net.parameters(), lr=1e-3)
+    for _ in range(20):
+        opt.zero_grad()
+        (net(maps).uv - target).abs().mean().backward()
+        opt.step()
+    assert float((net(maps, sample=False).uv - target).abs().mean().detach()) < 0.06
+    with pytest.raises(ValueError, match="residual: expected one of none, centroid, map"):
+        GraspVAEConfig(residual="skip")
+
+
+def test_kl_weight_reaches_the_run_config(tmp_path):
+    """train handonly --kl-weight: recorded in the run's config; a resume with another weight is refused."""
+    from typer.testing import CliRunner
+
+    from uvmodel.checkpoint import CheckpointError, load_checkpoint
+    from uvmodel.cli import app
+    from uvmodel.train.commands import run_train_vae
+
+    demo = "assets/demo"
+    result = CliRunner().invoke(app, ["train", "handonly", "--data", demo, "--out", str(tmp_path / "run"),
+                                      "--preset", "tiny", "--kl-weight", "1e-4"])
+    assert result.exit_code == 0, result.output
+    task = load_checkpoint(tmp_path / "run" / "best.pt", "handonly")["config"]["task"]
+    assert task["weights"]["kl"] == 1e-4 and task["net"]["residual"] == "none"
+    with pytest.raises(CheckpointError, match="other options"):
+        run_train_vae("handonly", demo, None, None, None, tmp_path / "run", "tiny", progress=False,
+                      log=lambda m: None, kl_weight=1e-3)

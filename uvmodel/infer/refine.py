@@ -127,11 +127,12 @@ def refine_batch(model, task, batch: dict, config: RefineConfig, sample_ids: lis
     with torch.no_grad():  # only z is optimised: the condition and the encoder are fixed
         cond = model.condition(batch["object_points"]) if model.config.conditioned else None
         mu, _ = model.encode(batch["maps_in"], cond)
+        offset = model.offset(batch["maps_in"])  # None, or P_hat's centroid (centre_input): fixed like the condition
     B = mu.shape[0]
     region = batch["region"] if config.region == "contact" else None
 
     def sdf_of(z, where=None):
-        V = task.decode_verts(model.decode(z, cond), batch["K"], batch["root_hat"])
+        V = task.decode_verts(model.decode(z, cond, offset), batch["K"], batch["root_hat"])
         return V, task.object_sdf_values(V, batch["object_pose"], list(batch["object_id"]), where)
 
     if config.region == "proximity" and cond is not None:

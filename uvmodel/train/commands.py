@@ -6,6 +6,7 @@ import json
 import os
 import shlex
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import torch
@@ -117,13 +118,22 @@ def vae_datasets(preset, data: Path, maps: Path | None, val: Path | None, val_ma
 def run_train_vae(kind: str, data: Path, maps: Path | None, val: Path | None, val_maps: Path | None, out: Path,
                   preset: str, *, epochs=None, batch_size=None, lr=None, device: str = "cpu", seed: int = 0,
                   workers: int = 0, noise: float = 0.02, pene_region: str = "contact", progress: bool = True,
-                  log=print, stop_after_steps: int | None = None, pose_noise: Path | None = None):
+                  log=print, stop_after_steps: int | None = None, pose_noise: Path | None = None,
+                  kl_weight: float | None = None, steps_per_epoch: int | None = None,
+                  residual: str | None = None):
     """Train GraspVAE (``kind`` "graspvae") or Hand Only ("handonly") into ``out``; resumes from out/last.pt.
-    ``pose_noise``: a file of ``uvmodel train pose-noise``; without maps the true hands are moved by it."""
+    ``pose_noise``: a file of ``uvmodel train pose-noise``; without maps the true hands are moved by it.
+    ``kl_weight``: the weight of L_KL (default: the preset's); ``steps_per_epoch``: a shorter epoch and
+    ``residual`` the network's option of that name, instead of the preset's (ablations)."""
     if kind not in ("graspvae", "handonly"):
         raise ValueError(f"kind: expected 'graspvae' or 'handonly', got {kind!r}")
     p = vae_preset(preset, kind == "graspvae", epochs=epochs, batch_size=batch_size, lr=lr, device=device,
-                   seed=seed, workers=workers)
+                   seed=seed, workers=workers, steps_per_epoch=steps_per_epoch)
+    if kl_weight is not None and not kl_weight >= 0:
+        raise ValueError(f"--kl-weight: expected >= 0, got {kl_weight}")
+    weights = p.weights if kl_weight is None else replace(p.weights, kl=float(kl_weight))
+    if residual is not None:
+        p = replace(p, net=replace(p.net, residual=residual))
     structured = None
     if pose_noise is not None:
         if maps is not None:
@@ -132,7 +142,7 @@ def run_train_vae(kind: str, data: Path, maps: Path | None, val: Path | None, va
     inputs = {"maps": maps is not None, "noise": None if maps is not None else noise}
     if structured is not None:  # recorded, so a resumed run must use the same
         inputs["pose_noise"] = structured.as_dict()
-    task = VAETask(p.net, p.image_size, pene_region=pene_region, preset=p.name, data=inputs)
+    task = VAETask(p.net, p.image_size, weights=weights, pene_region=pene_region, preset=p.name, data=inputs)
     train_set, val_set = vae_datasets(p, data, maps, val, val_maps, noise, seed, task.mapper, structured)
     if val is None:
         log("no --val: validating on the first 32 training samples (not a held-out score)")

@@ -7,6 +7,7 @@ from dataclasses import dataclass, replace
 from uvmodel.nets.graspvae import GraspVAEConfig
 from uvmodel.nets.manocnn import MANOCNNConfig
 from uvmodel.nets.rgb2uv import RGB2UVConfig
+from uvmodel.train.graspvae_task import VAEWeights
 from uvmodel.train.loop import TrainConfig
 from uvmodel.train.rgb2uv_task import LossWeights
 from uvmodel.uv.augment import AugmentConfig
@@ -95,12 +96,13 @@ def rgb2uv_preset(name: str, **overrides) -> Preset:
 @dataclass(frozen=True)
 class VAEPreset:
     """A resolved GraspVAE / Hand Only preset: the network, the loop, and the crop size of the RGB2UV maps
-    it reads (the matching RGB2UV preset's image size)."""
+    it reads (the matching RGB2UV preset's image size) and the loss weights."""
 
     name: str
     net: GraspVAEConfig
     train: TrainConfig
     image_size: int
+    weights: VAEWeights = VAEWeights()
 
 
 _VAE = {
