@@ -8,7 +8,7 @@ import typer
 
 from uvmodel import __version__
 from uvmodel.cli_common import USAGE_ERROR
-from uvmodel.cli_data import bank, demo_split, gallery, grasp_quality, hand, synth
+from uvmodel.cli_data import bank, demo_split, gallery, grasp_quality, hand, subset, synth
 from uvmodel.cli_infer import benchmark, fit, predict, refine, sweep
 from uvmodel.cli_train import train_app
 
@@ -32,7 +32,7 @@ def _root(version: bool = typer.Option(False, "--version", callback=_print_versi
 
 # The commands in the order `uvmodel --help` lists them (the train group comes after the commands).
 for _name, _command in (("hand", hand), ("gallery", gallery), ("grasp-quality", grasp_quality), ("bank", bank), ("synth", synth),
-                        ("demo-split", demo_split), ("refine", refine), ("sweep", sweep), ("fit", fit),
+                        ("demo-split", demo_split), ("subset", subset), ("refine", refine), ("sweep", sweep), ("fit", fit),
                         ("predict", predict), ("benchmark", benchmark)):
     app.command(_name)(_command)
 app.add_typer(train_app, name="train")

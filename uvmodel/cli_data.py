@@ -188,3 +188,23 @@ def demo_split(
     except (KeyError, ValueError) as exc:
         fail(str(exc))
     err.print("wrote " + ", ".join(str(p) for p in paths), highlight=False)
+
+
+def subset(
+    data: Path = typer.Option(..., "--data", help="A dataset folder (`uvmodel synth`) with its gt.npz."),
+    n: int = typer.Option(..., "--n", min=1, help="Number of samples: the folder's first N."),
+    out: Path = typer.Option(..., "--out", help="Folder to write OUT/data/ (index.json and gt.npz) into."),
+) -> None:
+    """Cut a dataset folder to its first N samples (e.g. a validation subset for `uvmodel sweep`): OUT/data/ holds
+    an index.json naming the original images and labels, with `subset_of` (what selection records check), and the
+    matching part of gt.npz."""
+    from uvmodel.infer.benchmark import BenchmarkError, subset_split
+
+    gt = data / "gt.npz"
+    if not (data / "index.json").is_file() or not gt.is_file():
+        fail(f"--data: {str(data)!r} is not a dataset folder with its gt.npz (`uvmodel synth` writes both)")
+    try:
+        folder, _ = subset_split(data, gt, out, n)
+    except (BenchmarkError, ValueError) as exc:
+        fail(str(exc))
+    err.print(f"wrote {folder} ({n} samples of {data})", highlight=False)

@@ -183,6 +183,9 @@ def predict(
     data: Path = typer.Option(..., "--data", help="Dataset folder (e.g. assets/demo)."),
     out: Path = typer.Option(..., "--out", help="Schema v1 prediction file to write (pred.json is written beside it)."),
     save_maps: Optional[Path] = typer.Option(None, "--save-maps", help="Also keep P_hat, M_con and the texture map (npz)."),
+    maps_resolution: Optional[int] = typer.Option(None, "--maps-resolution", min=8, help="Keep the maps at this R "
+                                                  "(e.g. a VAE's 32) instead of the network's: carried through the mesh "
+                                                  "batch by batch, so a large split's maps fit in memory."),
     root: Optional[str] = typer.Option(None, "--root", help="object (wrist depth from the given object) or gt; default: the checkpoint's."),
     device: str = typer.Option("cpu", "--device", help="cpu, cuda, ..."),
     batch_size: int = typer.Option(16, "--batch-size", min=1),
@@ -202,7 +205,7 @@ def predict(
     if mano_dir is not None and not mano_dir.is_dir():
         fail(f"--mano-dir: {str(mano_dir)!r} is not a folder")
     try:
-        path = run_predict(checkpoint, data, out, save_maps, root, device, batch_size, err, mano_dir)
+        path = run_predict(checkpoint, data, out, save_maps, root, device, batch_size, err, mano_dir, maps_resolution)
     except (CheckpointError, SchemaError, ValueError) as exc:
         fail(str(exc))
     err.print(f"wrote {path}" + (f" and {save_maps}" if save_maps else ""), highlight=False)

@@ -176,3 +176,28 @@ def test_kl_weight_reaches_the_run_config(tmp_path):
     with pytest.raises(CheckpointError, match="other options"):
         run_train_vae("handonly", demo, None, None, None, tmp_path / "run", "tiny", progress=False,
                       log=lambda m: None, kl_weight=1e-3)
+
+
+def test_predict_maps_resolution_equals_resampling_the_full_maps(tmp_path):
+    """predict_dataset(maps_resolution=8): each batch's maps carried through the mesh equal the whole file at the
+    network's R carried by resample_maps afterwards; the hands themselves do not change."""
+    from pathlib import Path
+
+    from tiny_maps import write_tiny_maps
+    from uvmodel.infer.predict import load_rgb2uv, predict_dataset
+    from uvmodel.uv import DataConfig, HandObjectDataset, SynthReader
+    from uvmodel.uv.mapper import UVMapper
+    from uvmodel.uv.maps_file import resample_maps
+
+    write_tiny_maps(tmp_path, 1)
+
+    model, _ = load_rgb2uv(tmp_path / "r.pt")
+    ds = HandObjectDataset(SynthReader(Path("assets/demo")), DataConfig(image_size=64, uv_resolution=16,
+                                                                        texture_target=False))
+    _, _, _, full = predict_dataset(model, ds, "object", batch_size=2, indices=range(3))
+    _, _, _, low = predict_dataset(model, ds, "object", batch_size=2, indices=range(3), maps_resolution=8)
+    assert low.uv.shape == (3, 3, 8, 8) and full.uv.shape == (3, 3, 16, 16)
+    ref = resample_maps({"uv": full.uv, "contact_prob": full.contact_prob}, UVMapper("openhand-right", 8),
+                        "openhand-right")
+    assert np.allclose(low.uv, ref["uv"], atol=1e-6) and np.allclose(low.contact_prob, ref["contact_prob"], atol=1e-6)
+    assert np.array_equal(low.verts, full.verts)

@@ -320,8 +320,9 @@ def _schedule(steps: list[Step], jobs: int, log: Callable[[str], None]) -> dict[
 
 # --------------------------------------------------------------------------------------------- the run
 
-def _subset(data: Path, gt: Path, out: Path, n: int) -> tuple[Path, Path]:
-    """out/data: the first n samples of data (index.json naming the original files) and of gt.npz."""
+def subset_split(data: Path, gt: Path, out: Path, n: int) -> tuple[Path, Path]:
+    """out/data: the first n samples of data (index.json naming the original files and ``subset_of``, the folder
+    it is cut from, which selection records compare) and of gt.npz. Raises BenchmarkError when data has fewer."""
     index = json.loads((data / "index.json").read_text())
     records = index["samples"][:n]
     if len(records) < n:
@@ -410,7 +411,7 @@ def run_benchmark(data: Path, models_dir: Path | None, out: Path, config: Benchm
                              "differ); use another folder")
     timings = json.loads(path.read_text()).get("seconds", {}) if path.is_file() else {}
     atomic_write_text(path, json.dumps({**record, "seconds": timings}, indent=1) + "\n")
-    run_data, run_gt = (data, gt) if config.n is None else _subset(data, gt, out, config.n)
+    run_data, run_gt = (data, gt) if config.n is None else subset_split(data, gt, out, config.n)
     if config.n is not None:  # the reference rows on the same samples
         ids = [r["id"] for r in json.loads((run_data / "index.json").read_text())["samples"]]
         extra = {k: _subset_file(v, ids, run_data / f"extra_{k}.npz", f"--n {config.n}") for k, v in extra.items()}

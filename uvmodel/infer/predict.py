@@ -66,11 +66,26 @@ def _stack(parts: list[dict], S: int) -> Prediction:
                       cat["K_crop"].astype(np.float64), S)
 
 
+def _resampled(part: dict, source, target) -> dict:
+    """A batch's maps (P_hat (B, 3, R, R), M_con (B, 1, R, R), texture (B, 3, R, R)) carried from ``source``'s R
+    to ``target``'s through the mesh, as ``uvmodel.uv.maps_file.resample_maps`` does (a read at the vertices, a
+    write at the new R)."""
+    def carry(a: np.ndarray) -> np.ndarray:
+        verts = source.map_to_mesh(torch.as_tensor(np.asarray(a, np.float64)))
+        return target.mesh_to_map(verts).numpy().astype(np.float32)
+
+    return {**part, "uv": carry(part["uv"]), "contact_prob": carry(part["contact_prob"]),
+            "texture": np.clip(carry(part["texture"]), 0.0, 1.0)}
+
+
 @torch.no_grad()
 def predict_dataset(model, dataset, root: str, batch_size: int = 16, progress=None,
-                    indices: list[int] | None = None) -> tuple[list[str], list[str], np.ndarray, Prediction]:
+                    indices: list[int] | None = None,
+                    maps_resolution: int | None = None) -> tuple[list[str], list[str], np.ndarray, Prediction]:
     """Run ``model`` over a HandObjectDataset without augmentation (its crop camera is the source camera
     moved in the image plane only, so its frame is the source camera's); ``indices``: a subset.
+    ``maps_resolution``: keep the maps at this R instead of the network's (each batch carried through the mesh
+    as it is made, so a large split's maps fit in memory: at R 128, 21,420 samples' maps take about 10 GB).
 
     Returns (sample ids, object ids, object poses (N, 4, 4), Prediction). ``progress(n)`` after each batch.
     """
@@ -81,10 +96,15 @@ def predict_dataset(model, dataset, root: str, batch_size: int = 16, progress=No
     topology = load_topology(dataset.reader.hand_model)
     subset = dataset if indices is None else torch.utils.data.Subset(dataset, list(indices))
     loader = torch.utils.data.DataLoader(subset, batch_size=batch_size, shuffle=False)
+    target = None
+    if maps_resolution is not None and maps_resolution != mapper.resolution:
+        target = UVMapper(dataset.reader.hand_model, maps_resolution, sampling=mapper.sampling)
+        source = UVMapper(dataset.reader.hand_model, mapper.resolution, sampling=mapper.sampling)
     ids, objects, poses, parts = [], [], [], []
     for batch in loader:
-        parts.append(decode_batch(model, mapper, topology, batch["image"].to(device), batch["K"].to(device),
-                                   batch["object_centre"].to(device), root, batch["root_depth"].to(device)))
+        part = decode_batch(model, mapper, topology, batch["image"].to(device), batch["K"].to(device),
+                            batch["object_centre"].to(device), root, batch["root_depth"].to(device))
+        parts.append(part if target is None else _resampled(part, source, target))
         ids += list(batch["sample_id"])
         objects += list(batch["object_id"])
         poses.append(batch["object_pose"].numpy())
@@ -165,14 +185,19 @@ def write_prediction(out: Path, ids, objects, poses, pred: Prediction, hand_mode
 
 
 def run_predict(checkpoint: Path, data: Path, out: Path, maps: Path | None, root: str | None, device: str = "cpu",
-                batch_size: int = 16, console=None, mano_dir: Path | None = None) -> Path:
-    """Body of `uvmodel predict`: checkpoint + synthetic dataset folder -> schema v1 file, pred.json, maps.
+                batch_size: int = 16, console=None, mano_dir: Path | None = None,
+                maps_resolution: int | None = None) -> Path:
+    """Body of `uvmodel predict`: checkpoint + synthetic dataset folder -> schema v1 file, pred.json, maps
+    (at ``maps_resolution`` when given: ``predict_dataset``).
 
     A MANO CNN checkpoint goes to ``uvmodel.infer.predict_manocnn`` (no maps: it predicts parameters)."""
     if load_checkpoint(checkpoint).get("kind") == "manocnn":
         if maps is not None:
             raise ValueError("--save-maps: a MANO CNN checkpoint predicts hand parameters, not UV maps")
         return run_predict_manocnn(checkpoint, data, out, root, device, batch_size, console, mano_dir)
+    if maps_resolution is not None and (maps is None or maps_resolution < 8):
+        raise ValueError(f"--maps-resolution: expected >= 8 and --save-maps, got {maps_resolution}"
+                         + ("" if maps is not None else " without --save-maps"))
 
     model, ckpt = load_rgb2uv(checkpoint, device)
     net = model.config
@@ -186,12 +211,14 @@ def run_predict(checkpoint: Path, data: Path, out: Path, maps: Path | None, root
     with Progress(console=console, transient=True) as bar:
         task = bar.add_task("predict", total=len(dataset))
         ids, objects, poses, pred = predict_dataset(model, dataset, root, batch_size,
-                                                    progress=lambda n: bar.update(task, advance=n))
+                                                    progress=lambda n: bar.update(task, advance=n),
+                                                    maps_resolution=maps_resolution)
     record = {"checkpoint": str(checkpoint), "checkpoint_sha256": sha256_file(checkpoint),
               "preset": ckpt["config"]["task"].get("preset"), "net": ckpt["config"]["task"]["net"], "root": root,
               "root_note": ("wrist depth = the given object's centre depth + the regressed offset (image and object "
                             "pose only)" if root == "object" else "ground-truth wrist depth (as many published "
                             "evaluations assume)"),
-              "data": str(data), "n_samples": len(ids), "hand_model": reader.hand_model}
+              "data": str(data), "n_samples": len(ids), "hand_model": reader.hand_model,
+              "maps_resolution": int(pred.uv.shape[-1])}
     record["contact_threshold"] = float(model.contact_threshold)
     return write_prediction(out, ids, objects, poses, pred, reader.hand_model, record, maps, model.contact_threshold)

@@ -110,10 +110,13 @@ _VAE = {
     "paper": VAEPreset("paper", GraspVAEConfig(uv_resolution=256, latent=128),
                        TrainConfig(epochs=80, batch_size=64, lr=1e-4, milestones=(20, 40, 60)), 256),
     # maps of the cpu RGB2UV (64 px crops, R 32)
-    # (decoder 128-64-32-32: with the ResNet18 encoder the float16 file stays under 25 MB)
+    # (decoder 128-64-32-32: with the ResNet18 encoder the float16 file stays under 25 MB); ours, not the paper's:
+    # P = P_hat + De(z (+) O) and L_KL at 1e-4 (reports/vae/kl_ablation.md: with the paper's De(z (+) O) the decode of
+    # z_0 is worse than its input after 300 steps at every weight tried), 3 epochs with lr / 10 for the last
     "cpu": VAEPreset("cpu", GraspVAEConfig(uv_resolution=32, latent=128, object_points=512,
-                                           decoder_channels=(128, 64, 32, 32)),
-                     TrainConfig(epochs=10, batch_size=32, lr=1e-3, milestones=(8,), checkpoint_every=50), 64),
+                                           decoder_channels=(128, 64, 32, 32), residual="map"),
+                     TrainConfig(epochs=3, batch_size=32, lr=1e-3, milestones=(2,), checkpoint_every=50), 64,
+                     VAEWeights(kl=1e-4)),
     "tiny": VAEPreset("tiny", GraspVAEConfig(uv_resolution=16, latent=16, object_points=64,
                                              object_features=32, decoder_channels=(16, 16, 8, 8)),
                       TrainConfig(epochs=2, batch_size=4, lr=1e-3, steps_per_epoch=3, checkpoint_every=2), 64),
