@@ -178,10 +178,10 @@ def test_one_job_runs_the_steps_here_in_order_and_the_first_failure_stops(tmp_pa
 @pytest.fixture(scope="module")
 def tiny_run(tmp_path_factory, isolated_cache):
     """The whole benchmark, models trained from scratch with the tiny preset on 8 demo samples, scored on 4."""
-    from uvmodel.infer.benchmark import _subset
+    from uvmodel.infer.benchmark import subset_split
 
     root = tmp_path_factory.mktemp("bench")
-    train, _ = _subset(DEMO, DEMO / "gt.npz", root / "train_split", 8)
+    train, _ = subset_split(DEMO, DEMO / "gt.npz", root / "train_split", 8)
     config = BenchmarkConfig(n=4, train=True, preset="tiny", epochs=1, train_data=str(train), n_boot=200,
                              sd_replicates=1,
                              fit="adam_steps=20,lbfgs_steps=5", refine="lr=1e-2,max_steps=3,region=proximity,w_kl=1e-4")

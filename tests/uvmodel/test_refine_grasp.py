@@ -31,7 +31,10 @@ class TranslationVAE(torch.nn.Module):
     def encode(self, maps_in, cond):
         return maps_in.clone(), None
 
-    def decode(self, z, cond):
+    def offset(self, maps_in):
+        return None  # the paper's decoder: nothing added to De(z)
+
+    def decode(self, z, cond, offset=None):
         return z
 
 

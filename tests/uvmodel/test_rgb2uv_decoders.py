@@ -73,18 +73,36 @@ def test_three_decoders_have_their_own_skips_and_weights():
         RGB2UVConfig(decoders="two")
 
 
-def test_committed_checkpoint_is_the_shared_trunk_and_still_loads():
+def test_committed_checkpoint_has_three_decoders_and_its_validation_threshold():
     from uvmodel.infer.predict import load_rgb2uv
 
     model, ckpt = load_rgb2uv("assets/models/rgb2uv_cpu.pt")
-    assert "decoders" not in ckpt["config"]["task"]["net"]  # written before the option existed
-    assert model.config.decoders == "shared" and hasattr(model, "decoder") and model.contact_threshold == 0.5
+    net = ckpt["config"]["task"]["net"]
+    assert net["decoders"] == "separate" and net["encoder_stages"] == 4 and net["coordinate_resolution"] == 32
+    assert model.contact_threshold == 0.75  # chosen on the validation split, stored in the file
     with torch.no_grad():
         out = model(torch.rand(1, 3, 64, 64), torch.tensor([[0.0, 0.0, 0.5]]))
-    assert out.uv.shape == (1, 3, 32, 32) and torch.isfinite(out.uv).all()
+    assert out.uv.shape == (1, 3, 128, 128) and torch.isfinite(out.uv).all()
     # the presets' networks are the paper's three decoders
     assert all(rgb2uv_preset(n).net.decoders == "separate" for n in ("paper", "cpu", "tiny"))
     assert rgb2uv_preset("tiny", decoders="shared").net.decoders == "shared"
+
+
+def test_a_checkpoint_written_before_the_decoders_option_loads_as_the_shared_trunk(tmp_path):
+    """A stored config without "decoders" (the first committed file's) means the shared trunk it was made with."""
+    from dataclasses import asdict
+
+    from uvmodel.checkpoint import save_checkpoint
+    from uvmodel.infer.predict import load_rgb2uv
+    from uvmodel.nets.rgb2uv import RGB2UV
+
+    cfg = rgb2uv_preset("tiny", decoders="shared").net
+    torch.manual_seed(0)
+    state = RGB2UV(cfg).state_dict()
+    record = {k: v for k, v in asdict(cfg).items() if k != "decoders"}
+    save_checkpoint(tmp_path / "old.pt", kind="rgb2uv", config={"task": {"net": record}}, model=state)
+    model, _ = load_rgb2uv(tmp_path / "old.pt")
+    assert model.config.decoders == "shared" and hasattr(model, "decoder") and model.contact_threshold == 0.5
 
 
 def _demo_batch(p):

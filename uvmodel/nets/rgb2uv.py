@@ -19,7 +19,8 @@ BACKBONES = ("resnet18", "resnet34", "resnet50")
 ROOT_MODES = ("object", "gt")  # where T^-1 takes the wrist depth from (see RGB2UVConfig.root)
 DECODER_MODES = ("separate", "shared")  # see RGB2UVConfig.decoders
 # Options added after checkpoints were committed, with the value those checkpoints were made with: a stored
-# config without the key means that value (assets/models/rgb2uv_cpu.pt has one shared decoder trunk).
+# config without the key means that value (the first assets/models/rgb2uv_cpu.pt, replaced on 2026-12-22 and in git
+# history, had one shared decoder trunk).
 RECORD_DEFAULTS = {"decoders": "shared"}
 _STAGE_CHANNELS = {"resnet18": (64, 64, 128, 256, 512), "resnet34": (64, 64, 128, 256, 512),
                    "resnet50": (64, 256, 512, 1024, 2048)}

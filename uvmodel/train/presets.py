@@ -50,7 +50,7 @@ _RGB2UV = {
     # The coordinate map is decoded at 32 and upsampled to 128 (coordinate_resolution): with the P decoder also
     # going to 128, validation root-relative MPJPE was 4.26 / 4.02 cm after epochs 1 / 2 (the first bank run,
     # whole ResNet and narrow decoders: 4.81 / 4.42); with P at 32, 5.60 / 3.18, and 2.20 after the third
-    # (assets/models/rgb2uv_cpu_bank.pt: on validation the shared-trunk file's equal on pose, contact IoU 0.275
+    # (assets/models/rgb2uv_cpu.pt, committed as rgb2uv_cpu_bank.pt: on validation the shared-trunk file's equal on pose, contact IoU 0.275
     # where it has 0). The contact mask keeps 128.
     "cpu": Preset("cpu", RGB2UVConfig("resnet18", 64, 128, (128, 64, 16, 8, 8), texel_channels=4,
                                       encoder_stages=4, contact_encoder_grad=0.1, coordinate_resolution=32),
