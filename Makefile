@@ -24,11 +24,15 @@ $(STAMP): pyproject.toml setup.py
 DEMO ?= assets/demo
 TABLE_OUT ?= reports/table
 DEMO_JOBS ?= 2
+# What chose the table's settings on the validation split (reports/selection/README.md): the checkpoints and
+# Hand+Object's refinement. `uvmodel benchmark` refuses a record made on the split it scores.
+SELECTION ?= reports/selection/checkpoints.json reports/selection/refine.json
 
 # The gallery (one process) runs beside the benchmark's first steps.
 demo: $(STAMP)
 	set -e; $(VENV)/bin/uvmodel gallery --out reports/assets > /dev/null & gallery=$$!; \
 	$(VENV)/bin/uvmodel benchmark --data $(DEMO) --models assets/models --out $(TABLE_OUT) --jobs $(DEMO_JOBS) \
+	  $(foreach s,$(SELECTION),--selection $(s)) \
 	  --extra pred_small=$(DEMO)/pred_small.npz --extra pred_medium=$(DEMO)/pred_medium.npz \
 	  --extra pred_large=$(DEMO)/pred_large.npz; \
 	wait $$gallery || { echo "make demo: the gallery failed (uvmodel gallery --out reports/assets)"; exit 1; }

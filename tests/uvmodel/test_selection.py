@@ -195,3 +195,16 @@ def test_benchmark_takes_a_valid_record_and_says_which_split_chose_what(splits, 
     assert bare["settings"]["refine"]["value"] == benchmark.TABLE_REFINE
     text = "\n".join(_selection_lines(_shown_selection(tmp_path, bare)))
     assert "No setting of this table comes with a selection record" in text
+
+
+def test_table_lines_name_a_checkpoints_record_without_simulation():
+    """A checkpoints record (scripts/select_checkpoints.py) has a criterion but no "sd" entry: the table still says
+    which split chose the files and by which rule."""
+    from uvmodel.infer.benchmark_table import _selection_lines
+
+    split = {"data": "/x/data/val", "n_samples": 645, "gt_sha256": "a" * 64}
+    doc = {"test_split": {"data": "assets/demo", "n_samples": 105, "gt_sha256": "b" * 64},
+           "settings": {"checkpoints": {"value": {"rgb2uv": "c" * 64}, "chosen_on": split, "rule": "lowest-val-mpjpe",
+                                        "rule_text": "lowest MPJPE", "criterion": ["mpjpe_cm"], "file": "ck.json"}}}
+    text = "\n".join(_selection_lines(doc))
+    assert "chosen on `/x/data/val` (645 samples" in text and "(criterion: mpjpe_cm)" in text and "ck.json" in text

@@ -268,7 +268,8 @@ def _selection_lines(selection: Mapping[str, Any] | None) -> list[str]:
             text = (f"- {words}: {_setting_value(entry['value'])}, chosen on `{split['data']}` ({split['n_samples']} "
                     f"samples, ground truth sha256 {split['gt_sha256'][:12]}) by the rule {entry.get('rule', '?')}")
             text += f": {entry['rule_text']}" if entry.get("rule_text") else ""
-            text += f" (criterion: {', '.join(entry['criterion'])}; {entry['sd']})" if entry.get("criterion") else ""
+            if entry.get("criterion"):  # a checkpoints record (no simulation in its rule) has no "sd" entry
+                text += f" (criterion: {', '.join(entry['criterion'])}" + (f"; {entry['sd']})" if entry.get("sd") else ")")
             text += f"; record `{entry['file']}`." if entry.get("file") else "."
             if entry.get("same_graspvae") is False:
                 text += " It was chosen with another GraspVAE checkpoint than this table's (sha256 differs)."
