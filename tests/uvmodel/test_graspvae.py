@@ -159,23 +159,34 @@ def test_residual_map_starts_as_the_identity_and_learns_a_correction():
         GraspVAEConfig(residual="skip")
 
 
-def test_kl_weight_reaches_the_run_config(tmp_path):
-    """train handonly --kl-weight: recorded in the run's config; a resume with another weight is refused."""
+def test_kl_weight_reaches_the_task_and_its_recorded_config(tmp_path, monkeypatch):
+    """train handonly --kl-weight: the task's weights (what the run's config records, and what a resume is
+    compared with) carry it; without it the preset's. The loop itself is replaced: its recording and resume
+    checks are tested with the pose-noise run (tests/uvmodel/test_pose_noise.py)."""
+    from types import SimpleNamespace
+
     from typer.testing import CliRunner
 
-    from uvmodel.checkpoint import CheckpointError, load_checkpoint
+    import uvmodel.train.commands as commands
     from uvmodel.cli import app
-    from uvmodel.train.commands import run_train_vae
+    from uvmodel.train.presets import vae_preset
 
-    demo = "assets/demo"
-    result = CliRunner().invoke(app, ["train", "handonly", "--data", demo, "--out", str(tmp_path / "run"),
-                                      "--preset", "tiny", "--kl-weight", "1e-4"])
-    assert result.exit_code == 0, result.output
-    task = load_checkpoint(tmp_path / "run" / "best.pt", "handonly")["config"]["task"]
-    assert task["weights"]["kl"] == 1e-4 and task["net"]["residual"] == "none"
-    with pytest.raises(CheckpointError, match="other options"):
-        run_train_vae("handonly", demo, None, None, None, tmp_path / "run", "tiny", progress=False,
-                      log=lambda m: None, kl_weight=1e-3)
+    seen = []
+
+    def fake_train(task, train_set, val_set, config, out, **kw):
+        seen.append(task.config_record())
+        return SimpleNamespace(epochs_run=0, steps_run=0, seconds=0.0, best_score=float("nan"))
+
+    monkeypatch.setattr(commands, "train", fake_train)
+    for extra in (["--kl-weight", "1e-4"], []):
+        result = CliRunner().invoke(app, ["train", "handonly", "--data", "assets/demo", "--out", str(tmp_path / "r"),
+                                          "--preset", "tiny", *extra])
+        assert result.exit_code == 0, result.output
+    assert seen[0]["weights"]["kl"] == 1e-4 and seen[0]["net"]["residual"] == "none"
+    assert seen[1]["weights"]["kl"] == vae_preset("tiny", False).weights.kl == 1e-3
+    assert vae_preset("cpu", True).weights.kl == 1e-4 and vae_preset("cpu", True).net.residual == "map"
+    with pytest.raises(ValueError, match="--kl-weight: expected >= 0"):
+        commands.run_train_vae("handonly", "assets/demo", None, None, None, tmp_path / "x", "tiny", kl_weight=-1.0)
 
 
 def test_predict_maps_resolution_equals_resampling_the_full_maps(tmp_path):
