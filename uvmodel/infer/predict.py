@@ -23,6 +23,7 @@ from uvmodel.uv.augment import hand_box as box_of
 from uvmodel.uv.dataset import library_mesh
 from uvmodel.uv.decode import decode_batch
 from uvmodel.uv.mapper import UVMapper
+from uvmodel.uv.maps_file import carry_map
 
 __all__ = ["Prediction", "load_rgb2uv", "predict_dataset", "predict_images", "run_predict", "write_prediction"]
 
@@ -67,15 +68,11 @@ def _stack(parts: list[dict], S: int) -> Prediction:
 
 
 def _resampled(part: dict, source, target) -> dict:
-    """A batch's maps (P_hat (B, 3, R, R), M_con (B, 1, R, R), texture (B, 3, R, R)) carried from ``source``'s R
-    to ``target``'s through the mesh, as ``uvmodel.uv.maps_file.resample_maps`` does (a read at the vertices, a
-    write at the new R)."""
-    def carry(a: np.ndarray) -> np.ndarray:
-        verts = source.map_to_mesh(torch.as_tensor(np.asarray(a, np.float64)))
-        return target.mesh_to_map(verts).numpy().astype(np.float32)
-
-    return {**part, "uv": carry(part["uv"]), "contact_prob": carry(part["contact_prob"]),
-            "texture": np.clip(carry(part["texture"]), 0.0, 1.0)}
+    """A batch's maps (P_hat, M_con (B, 1, R, R), texture) carried from ``source``'s R to ``target``'s through the
+    mesh, as ``resample_maps`` carries a whole file."""
+    return {**part, "uv": carry_map(part["uv"], source, target),
+            "contact_prob": carry_map(part["contact_prob"], source, target),
+            "texture": np.clip(carry_map(part["texture"], source, target), 0.0, 1.0)}
 
 
 @torch.no_grad()

@@ -67,24 +67,39 @@ def _sample_hashes(gt: Path) -> list[str]:
     return sorted(out)
 
 
+def _portable(path: str | Path) -> str:
+    """A folder as a record stores it: relative to the working directory when inside it (a committed record
+    names no path of the machine that made it), else absolute. ``split_overlap`` resolves it back."""
+    p = Path(path).resolve()
+    try:
+        return str(p.relative_to(Path.cwd().resolve()))
+    except ValueError:
+        return str(p)
+
+
 def split_fingerprint(data: Path, gt: Path) -> dict[str, Any]:
     """What identifies a split: {"data", "subset_of", "gt_sha256", "n_samples", "samples_sha256",
-    "sample_hashes"} of a `uvmodel synth` folder ``data`` (its index.json) and its ground truth ``gt``."""
+    "sample_hashes"} of a `uvmodel synth` folder ``data`` (its index.json) and its ground truth ``gt``; the two
+    folders as ``_portable`` stores them."""
     data = Path(data)
     index = data / "index.json"
     subset_of = json.loads(index.read_text()).get("subset_of") if index.is_file() else None
     hashes = _sample_hashes(Path(gt))
-    return {"data": str(data.resolve()), "subset_of": subset_of, "gt_sha256": sha256_file(gt),
+    return {"data": _portable(data), "subset_of": None if subset_of is None else _portable(subset_of),
+            "gt_sha256": sha256_file(gt),
             "n_samples": len(hashes), "samples_sha256": hashlib.sha256("\n".join(hashes).encode()).hexdigest(),
             "sample_hashes": hashes}
 
 
 def split_overlap(a: Mapping[str, Any], b: Mapping[str, Any]) -> str | None:
     """Why the splits of fingerprints ``a`` and ``b`` are (in part) the same split, or None when they share
-    nothing: the same folder, one a subset of the other's folder, the same ground truth, shared samples."""
-    folders_a = {a["data"], a.get("subset_of")} - {None}
-    folders_b = {b["data"], b.get("subset_of")} - {None}
-    if a["data"] == b["data"]:
+    nothing: the same folder, one a subset of the other's folder, the same ground truth, shared samples. Relative
+    folders are taken from the working directory (where `make demo` runs and the committed records were made)."""
+    def folders(fp: Mapping[str, Any]) -> set[str]:
+        return {str(Path(f).resolve()) for f in (fp["data"], fp.get("subset_of")) if f is not None}
+
+    folders_a, folders_b = folders(a), folders(b)
+    if str(Path(a["data"]).resolve()) == str(Path(b["data"]).resolve()):
         return "the same folder"
     if folders_a & folders_b:
         return "both are (subsets of) the same folder"

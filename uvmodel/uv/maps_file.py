@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-__all__ = ["MAPS_KEYS", "load_maps", "resample_maps"]
+__all__ = ["MAPS_KEYS", "carry_map", "load_maps", "resample_maps"]
 
 MAPS_KEYS = ("sample_id", "uv", "contact_prob", "root_depth", "image_size")  # what a reader needs of the file
 
@@ -21,6 +21,14 @@ def load_maps(path: Path | None) -> dict | None:
         if missing:
             raise ValueError(f"{path}: not a `uvmodel predict --save-maps` file (missing {', '.join(missing)})")
         return {k: data[k] for k in data.files}
+
+
+def carry_map(a: np.ndarray, source, target) -> np.ndarray:
+    """Maps (B, C, R0, R0) at ``source``'s R carried to ``target``'s (float32): read at the vertices
+    (``map_to_mesh``), written at the new R (``mesh_to_map``)."""
+    with torch.no_grad():
+        verts = source.map_to_mesh(torch.as_tensor(np.asarray(a, np.float64)))
+        return target.mesh_to_map(verts).numpy().astype(np.float32)
 
 
 def resample_maps(maps: dict, mapper, hand_model: str) -> dict:
@@ -41,10 +49,6 @@ def resample_maps(maps: dict, mapper, hand_model: str) -> dict:
     if source.n_verts != mapper.n_verts:
         raise ValueError(f"maps: made for a hand of {source.n_verts} vertices; expected {mapper.n_verts}")
 
-    def carry(a: np.ndarray) -> np.ndarray:
-        with torch.no_grad():
-            verts = source.map_to_mesh(torch.as_tensor(np.asarray(a, np.float64)))
-            return mapper.mesh_to_map(verts).numpy().astype(np.float32)
-
     prob = np.asarray(maps["contact_prob"], np.float64).reshape(len(maps["uv"]), 1, R0, R0)
-    return {**maps, "uv": carry(maps["uv"]), "contact_prob": carry(prob), "resampled_from": np.asarray(R0)}
+    return {**maps, "uv": carry_map(maps["uv"], source, mapper), "contact_prob": carry_map(prob, source, mapper),
+            "resampled_from": np.asarray(R0)}
