@@ -212,3 +212,12 @@ def test_predict_maps_resolution_equals_resampling_the_full_maps(tmp_path):
                         "openhand-right")
     assert np.allclose(low.uv, ref["uv"], atol=1e-6) and np.allclose(low.contact_prob, ref["contact_prob"], atol=1e-6)
     assert np.array_equal(low.verts, full.verts)
+
+
+def test_predict_maps_resolution_needs_save_maps_and_a_valid_r(tmp_path):
+    from uvmodel.infer.predict import run_predict
+
+    for maps, r in ((None, 32), (tmp_path / "m.npz", 4)):
+        with pytest.raises(ValueError, match="--maps-resolution: expected >= 8 and --save-maps"):
+            run_predict("assets/models/rgb2uv_cpu.pt", "assets/demo", tmp_path / "p.npz", maps, None,
+                        maps_resolution=r)
