@@ -178,7 +178,7 @@ def test_select_judges_every_setting_against_the_z0_decode_with_sd_and_writes_a_
     assert benchmark.parse_options(sel["value"], RefineConfig, "--refine") == RefineConfig(**sel["config"])
     assert RefineConfig(**sel["config"]).region == "all"
     record = read_selection([out / "selection.json"])["refine"]
-    assert record["chosen_on"]["n_samples"] == 4 and record["chosen_on"]["data"] == str(DEMO.resolve())
+    assert record["chosen_on"]["n_samples"] == 4 and Path(record["chosen_on"]["data"]).resolve() == DEMO.resolve()
     assert "Selection (lowest-pd-no-worse-than-z0" in (out / "summary.md").read_text()
     # chosen on (part of) the demo split: a benchmark of the demo split with this record is refused
     with pytest.raises(benchmark.BenchmarkError, match="the same folder"):
